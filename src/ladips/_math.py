@@ -1,0 +1,21 @@
+"""Small numerical kernels used on hot paths (plain numpy; scipy's versions carry array-API overhead
+that costs more than the arithmetic for the (500, 10) arrays of an update)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["log_softmax", "logsumexp"]
+
+
+def logsumexp(a: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
+    """log Σ exp(a) along ``axis``, stable for large and −inf entries (a row of all −inf gives −inf)."""
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
+    return out if keepdims else np.squeeze(out, axis=axis)
+
+
+def log_softmax(a: np.ndarray, axis: int = -1) -> np.ndarray:
+    """a − logsumexp(a) along ``axis``."""
+    return a - logsumexp(a, axis=axis, keepdims=True)

@@ -1,0 +1,239 @@
+"""Weighted standardisation and weighted ridge regression shared by the learners.
+
+Conventions: sample weights are normalised to sum to one before a fit, the first feature is the
+intercept and is not penalised, and the ridge acts on standardised features, so that its size (≈1e-6)
+means the same on every problem.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.special import log_softmax
+
+__all__ = [
+    "SCALE_FLOOR",
+    "ridge_solve",
+    "weighted_linear_gaussian",
+    "weighted_moments",
+    "weighted_softmax_regression",
+]
+
+SCALE_FLOOR = 1e-6
+"""Smallest weighted scale, as a fraction of the unweighted scale of the same column."""
+
+
+def weighted_moments(
+    values: np.ndarray, weights: np.ndarray, floor: float = SCALE_FLOOR
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted mean and standard deviation per column, with a floor on the scale.
+
+    The scale is at least ``floor`` times the unweighted standard deviation of the column, so that
+    weights concentrated on one sample cannot give a scale of 1e-150; a constant column gets scale 1.
+
+    Parameters
+    ----------
+    values : array, shape (n,) or (n, d)
+    weights : array, shape (n,)
+        Non-negative, summing to one.
+
+    Returns
+    -------
+    mean, scale : arrays of shape () or (d,)
+    """
+    mean = weights @ values
+    var = weights @ (values - mean) ** 2
+    ref = values.std(axis=0)
+    scale = np.maximum(np.sqrt(var), floor * ref)
+    scale = np.where(scale > 0, scale, 1.0)
+    return mean, scale
+
+
+def ridge_solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
+    """Solve (G + ridge·I′) β = b, where I′ is the identity without its first (intercept) entry.
+
+    Parameters
+    ----------
+    gram : array, shape (..., F, F)
+        Weighted Gram matrices Φᵀ diag(w) Φ (stacked for several fits).
+    rhs : array, shape (..., F)
+        Φᵀ diag(w) y.
+    ridge : float
+
+    Returns
+    -------
+    beta : array, shape (..., F)
+    """
+    F = gram.shape[-1]
+    pen = np.full(F, ridge)
+    pen[0] = 0.0
+    reg = gram + np.diag(pen)
+    if reg.ndim == 2:
+        try:
+            return cho_solve(
+                cho_factor(reg, lower=True, check_finite=False), rhs, check_finite=False
+            )
+        except LinAlgError:
+            return np.linalg.lstsq(reg, rhs, rcond=None)[0]
+    return np.linalg.solve(reg, rhs[..., None])[..., 0]
+
+
+def _standardise_columns(
+    features: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Standardise all columns but the first (the intercept) with weighted moments.
+
+    Returns the standardised features and the mean and scale of columns 1:, so that a coefficient
+    vector β of the standardised features maps back to the raw ones by :func:`_unstandardise`.
+    """
+    mean, scale = weighted_moments(features[:, 1:], weights)
+    return np.concatenate([features[:, :1], (features[:, 1:] - mean) / scale], axis=1), mean, scale
+
+
+def _unstandardise(beta: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Coefficients (..., F) of standardised features -> coefficients of the raw features."""
+    raw = np.empty_like(beta)
+    raw[..., 1:] = beta[..., 1:] / scale
+    raw[..., 0] = beta[..., 0] - np.sum(raw[..., 1:] * mean, axis=-1)
+    return raw
+
+
+def _softmax_objective(
+    B: np.ndarray, X: np.ndarray, T: np.ndarray, s: np.ndarray, ridge: float
+) -> tuple[float, np.ndarray]:
+    """Weighted soft-target cross-entropy plus ½·ridge·‖B‖², and the softmax probabilities."""
+    log_p = log_softmax(X @ B.T, axis=1)
+    loss = -float(np.sum(s[:, None] * T * log_p)) + 0.5 * ridge * float(np.sum(B * B))
+    return loss, np.exp(log_p)
+
+
+def weighted_softmax_regression(
+    features: np.ndarray,
+    targets: np.ndarray,
+    weights: np.ndarray,
+    ridge: float = 1e-6,
+    init: np.ndarray | None = None,
+    *,
+    max_iter: int = 100,
+    tol: float = 1e-14,
+) -> np.ndarray:
+    r"""Weighted multinomial logistic regression on soft targets, by Newton's method (IRLS).
+
+    Minimises, over B (K, F),
+
+    .. math:: -\sum_i s_i \sum_k t_{ik} \log \operatorname{softmax}_k(B φ_i) + ½\,λ\,‖B‖²
+
+    on features whose columns 1: are standardised with the weighted moments (so that λ means the
+    same on every problem); the coefficients are then mapped back to the raw features and centred
+    across the K classes (the softmax is invariant to a common shift). Every coefficient, the
+    intercept included, is penalised: a class without any target mass then gets a finite, very
+    negative intercept instead of one that diverges, and the symmetric parameterisation stays well
+    posed.
+    Newton steps use the exact Hessian with a backtracking line search and stop when half the
+    squared Newton decrement is below ``tol``.
+
+    Parameters
+    ----------
+    features : array, shape (n, F)
+        Raw features, the first column the constant 1 (e.g. :func:`ladips.quadratic_features`).
+    targets : array, shape (n, K)
+        Soft targets, rows summing to one.
+    weights : array, shape (n,)
+        Non-negative sample weights (normalised to sum to one here).
+    ridge : float
+        λ on the standardised features.
+    init : array, shape (K, F), optional
+        Starting coefficients in raw-feature coordinates (e.g. the previous gating); default zeros.
+    max_iter : int
+    tol : float
+
+    Returns
+    -------
+    coef : array, shape (K, F)
+        Centred across classes: coef.sum(axis=0) == 0.
+    """
+    s = weights / weights.sum()
+    n, F = features.shape
+    K = targets.shape[1]
+    X, mean, scale = _standardise_columns(features, s)
+    B = np.zeros((K, F))
+    if init is not None:
+        B[:, 1:] = init[:, 1:] * scale
+        B[:, 0] = init[:, 0] + init[:, 1:] @ mean
+    loss, P = _softmax_objective(B, X, targets, s, ridge)
+    blocks = np.arange(K)
+    for _ in range(max_iter):
+        grad = ((P - targets) * s[:, None]).T @ X + ridge * B
+        sPX = ((s[:, None] * P)[:, :, None] * X[:, None, :]).reshape(n, K * F)
+        PX = (P[:, :, None] * X[:, None, :]).reshape(n, K * F)
+        H = -(sPX.T @ PX).reshape(K, F, K, F)
+        H[blocks, :, blocks, :] += np.einsum("nk,nf,ng->kfg", s[:, None] * P, X, X)
+        H = H.reshape(K * F, K * F) + ridge * np.eye(K * F)
+        step = ridge_solve(H, grad.ravel(), 0.0).reshape(K, F)  # ridge already in H
+        decrement = float(grad.ravel() @ step.ravel())
+        if not decrement > 2.0 * tol:
+            break
+        t = 1.0
+        while True:
+            B_new = B - t * step
+            loss_new, P_new = _softmax_objective(B_new, X, targets, s, ridge)
+            if loss_new <= loss - 1e-4 * t * decrement or t < 1e-10:
+                break
+            t *= 0.5
+        B, loss, P = B_new, loss_new, P_new
+    coef = _unstandardise(B, mean, scale)
+    return coef - coef.mean(axis=0)
+
+
+def weighted_linear_gaussian(
+    inputs: np.ndarray,
+    outputs: np.ndarray,
+    weights: np.ndarray,
+    ridge: float = 1e-6,
+    cov_reg: float = 1e-6,
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""Weighted maximum-likelihood linear-Gaussian models y ~ N(A (x, 1), Σ), K at once.
+
+    For each column k of ``weights``: the mean map by weighted ridge regression on (1, x) with x
+    standardised by the weighted moments of that column (ridge on the standardised inputs, intercept
+    free), and the biased weighted ML covariance of the residuals plus ``cov_reg``·tr(Σ)/d·I.
+
+    Parameters
+    ----------
+    inputs : array, shape (n, dx)
+        x (dx may be 0).
+    outputs : array, shape (n, d)
+        y.
+    weights : array, shape (n, K)
+        Non-negative; each column must have a positive sum (normalised to one here).
+    ridge : float
+    cov_reg : float
+
+    Returns
+    -------
+    A : array, shape (K, d, dx + 1)
+        Mean maps in the policy's layout: μ_k(x) = A_k (x, 1).
+    cov : array, shape (K, d, d)
+    """
+    n, dx = inputs.shape
+    d = outputs.shape[1]
+    w = (weights / weights.sum(axis=0)).T  # (K, n)
+    K = w.shape[0]
+    raw = np.concatenate([np.ones((n, 1)), inputs], axis=1)
+    X = np.empty((K, n, dx + 1))
+    mean = np.empty((K, dx))
+    scale = np.empty((K, dx))
+    for k in range(K):
+        X[k], mean[k], scale[k] = _standardise_columns(raw, w[k])
+    WX = X * w[:, :, None]
+    gram = np.swapaxes(WX, 1, 2) @ X  # (K, F, F)
+    rhs = np.swapaxes(np.swapaxes(WX, 1, 2) @ outputs, 1, 2)  # (K, d, F)
+    beta = ridge_solve(np.broadcast_to(gram[:, None], (K, d, dx + 1, dx + 1)), rhs, ridge)
+    resid = outputs[None] - X @ np.swapaxes(beta, 1, 2)  # (K, n, d)
+    cov = np.swapaxes(resid * w[:, :, None], 1, 2) @ resid
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    trace = np.trace(cov, axis1=1, axis2=2)
+    cov = cov + (cov_reg * trace / d)[:, None, None] * np.eye(d)
+    coef = _unstandardise(beta, mean[:, None, :], scale[:, None, :])  # (K, d, 1 + dx)
+    A = np.concatenate([coef[..., 1:], coef[..., :1]], axis=2)
+    return A, cov

@@ -1,0 +1,72 @@
+"""Feature maps of the policy class (SPEC §1).
+
+Two maps are used throughout the package:
+
+* ``linear_features`` ψ(x) = (x, 1) — the sub-policies' mean features, μ_j(x) = A_j ψ(x).
+* ``quadratic_features`` φ(x) = (1, x, upper triangle of x xᵀ) — the gating features, and (applied to
+  z = (θ, x)) the monomials of the sub-policy layer's quadratic reward model.
+
+The upper triangle is taken row by row (``numpy.triu_indices`` order): for x = (a, b) the quadratic part is
+(a², ab, b²).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["linear_features", "n_quadratic_features", "quadratic_features", "triu_pairs"]
+
+
+def triu_pairs(d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (a, b), a ≤ b, of the upper triangle of a d×d matrix in row-major order."""
+    return np.triu_indices(d)
+
+
+def n_quadratic_features(d: int) -> int:
+    """Number of quadratic features of a d-dimensional input: 1 + d + d(d+1)/2."""
+    return 1 + d + d * (d + 1) // 2
+
+
+def _as_2d(x: np.ndarray, name: str) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D array (n, d), got shape {x.shape}")
+    return x
+
+
+def quadratic_features(contexts: np.ndarray) -> np.ndarray:
+    """Quadratic features φ(x) = (1, x, upper triangle of x xᵀ).
+
+    Parameters
+    ----------
+    contexts : array, shape (n, d)
+
+    Returns
+    -------
+    features : array, shape (n, 1 + d + d(d+1)/2)
+    """
+    x = _as_2d(contexts, "contexts")
+    n, d = x.shape
+    out = np.empty((n, n_quadratic_features(d)))
+    out[:, 0] = 1.0
+    out[:, 1 : 1 + d] = x
+    col = 1 + d
+    for a in range(d):  # row a of the upper triangle: x_a x_b for b = a..d-1
+        np.multiply(x[:, a : a + 1], x[:, a:], out=out[:, col : col + d - a])
+        col += d - a
+    return out
+
+
+def linear_features(contexts: np.ndarray) -> np.ndarray:
+    """Linear features ψ(x) = (x, 1) of the sub-policies' means.
+
+    Parameters
+    ----------
+    contexts : array, shape (n, d)
+
+    Returns
+    -------
+    features : array, shape (n, d + 1)
+    """
+    x = _as_2d(contexts, "contexts")
+    return np.concatenate([x, np.ones((x.shape[0], 1))], axis=1)

@@ -1,0 +1,472 @@
+r"""The contextual Gaussian mixture policy of LaDiPS and HiREPS (SPEC §1).
+
+.. math::
+
+    \pi(\theta|x) = \sum_j \pi(j|x)\, \mathcal N(\theta \mid A_j \psi(x), \Sigma_j), \qquad
+    \pi(j|x) = \operatorname{softmax}_j(\rho_j^\top \phi(x)),
+
+with ψ(x) = (x, 1) and φ(x) = (1, x, upper triangle of x xᵀ) (:mod:`ladips.policy.features`).
+
+The mixture is stored as stacked arrays — ``A`` (K, dθ, dx+1), ``cov`` (K, dθ, dθ), ``rho`` (K, dφ) — so
+that sampling, densities and responsibilities of n samples are single vectorised operations. All
+densities are computed in log space from Cholesky factors (log-sum-exp for mixtures and
+responsibilities); no determinant is ever formed. A policy is immutable: its arrays are read-only
+copies, and every update creates a new object.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from .._io import atomic_write_bytes
+from .._math import log_softmax, logsumexp
+from .._validation import check_array, check_rng
+from .features import linear_features, n_quadratic_features, quadratic_features
+
+__all__ = ["GaussianMixturePolicy", "expected_gaussian_kl", "gaussian_log_density"]
+
+_FORMAT = "ladips.GaussianMixturePolicy/1"
+_LOG_2PI = np.log(2.0 * np.pi)
+
+
+def expected_gaussian_kl(
+    A_p: np.ndarray,
+    cov_p: np.ndarray,
+    logdet_p: np.ndarray | float,
+    A_q: np.ndarray,
+    prec_q: np.ndarray,
+    logdet_q: np.ndarray | float,
+    psi_moment: np.ndarray,
+) -> np.ndarray:
+    r"""E_x KL(N(A_p ψ, Σ_p) ‖ N(A_q ψ, Σ_q)) of linear-Gaussian policies from the moment E[ψψᵀ].
+
+    .. math:: ½ [tr(Σ_q⁻¹Σ_p) + tr(DᵀΣ_q⁻¹D\,E[ψψᵀ]) − d + \log|Σ_q| − \log|Σ_p|],\quad D = A_p − A_q
+
+    All arguments may carry the same leading (stacking) dimensions.
+
+    Parameters
+    ----------
+    A_p, A_q : array, shape (..., d, p)
+    cov_p : array, shape (..., d, d)
+    logdet_p, logdet_q : float or array, shape (...)
+        log|Σ_p|, log|Σ_q|.
+    prec_q : array, shape (..., d, d)
+        Σ_q⁻¹.
+    psi_moment : array, shape (..., p, p)
+        E[ψψᵀ] under the context distribution of the expectation.
+    """
+    D = A_p - A_q
+    d = A_p.shape[-2]
+    trace = np.sum(prec_q * cov_p, axis=(-2, -1))
+    maha = np.sum((prec_q @ D) * (D @ psi_moment), axis=(-2, -1))
+    return 0.5 * (trace + maha - d + logdet_q - logdet_p)
+
+
+def _log_density(
+    thetas: np.ndarray,
+    psi: np.ndarray,
+    A: np.ndarray,
+    chol_inv: np.ndarray,
+    logdet: np.ndarray,
+) -> np.ndarray:
+    """log N(θ_i | A_k ψ_i, Σ_k) for stacked components, shape (n, k)."""
+    diff = thetas[None, :, :] - psi @ np.swapaxes(A, 1, 2)  # (k, n, d)
+    white = diff @ np.swapaxes(chol_inv, 1, 2)
+    maha = np.sum(white * white, axis=2).T
+    return -0.5 * (maha + logdet + thetas.shape[1] * _LOG_2PI)
+
+
+def gaussian_log_density(
+    thetas: np.ndarray, psi: np.ndarray, A: np.ndarray, cov: np.ndarray
+) -> np.ndarray:
+    """log N(θ_i | A ψ_i, Σ) of one linear-Gaussian component.
+
+    Parameters
+    ----------
+    thetas : array, shape (n, d)
+    psi : array, shape (n, p)
+        Linear features ψ(x_i).
+    A : array, shape (d, p)
+    cov : array, shape (d, d)
+        Positive definite.
+
+    Returns
+    -------
+    log_density : array, shape (n,)
+    """
+    chol = np.linalg.cholesky(cov)
+    chol_inv = solve_triangular(chol, np.eye(cov.shape[0]), lower=True)
+    logdet = 2.0 * np.log(np.diag(chol)).sum()
+    return _log_density(thetas, psi, A[None], chol_inv[None], np.array([logdet]))[:, 0]
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+class GaussianMixturePolicy:
+    """Contextual mixture of K linear-Gaussian sub-policies with a softmax gating.
+
+    Parameters
+    ----------
+    A : array, shape (K, dθ, dx + 1)
+        Mean maps: μ_j(x) = A_j (x, 1). A context-free policy has dx = 0 (A: (K, dθ, 1)).
+    cov : array, shape (K, dθ, dθ)
+        Symmetric positive definite covariances Σ_j.
+    rho : array, shape (K, dφ), optional
+        Gating parameters over the quadratic features φ(x), dφ = 1 + dx + dx(dx+1)/2.
+        Default: zeros (uniform gating).
+
+    Raises
+    ------
+    ValueError
+        If a shape does not fit, an entry is not finite, or a covariance is not symmetric positive
+        definite.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> policy = GaussianMixturePolicy.from_means(np.zeros((2, 3)), np.eye(3), dim_context=1)
+    >>> thetas, components = policy.sample(np.zeros((4, 1)), np.random.default_rng(0))
+    >>> thetas.shape, components.shape
+    ((4, 3), (4,))
+    >>> bool(np.allclose(policy.gating_probs(np.zeros((4, 1))).sum(axis=1), 1.0))
+    True
+    """
+
+    def __init__(self, A: np.ndarray, cov: np.ndarray, rho: np.ndarray | None = None) -> None:
+        A = check_array(A, "A")
+        if A.ndim != 3 or A.shape[0] < 1 or A.shape[1] < 1 or A.shape[2] < 1:
+            raise ValueError(f"A must have shape (K, dθ, dx + 1) with K, dθ ≥ 1, got {A.shape}")
+        K, d, p = A.shape
+        cov = check_array(cov, "cov", (K, d, d))
+        asym = np.abs(cov - np.swapaxes(cov, 1, 2)).max()
+        if asym > 1e-10 * max(1.0, np.abs(cov).max()):
+            raise ValueError(f"cov must be symmetric, the largest asymmetry is {asym:.3g}")
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        dphi = n_quadratic_features(p - 1)
+        rho = np.zeros((K, dphi)) if rho is None else check_array(rho, "rho", (K, dphi))
+        chol = np.empty_like(cov)
+        for j in range(K):
+            try:
+                chol[j] = np.linalg.cholesky(cov[j])
+            except np.linalg.LinAlgError:
+                raise ValueError(f"cov[{j}] is not positive definite") from None
+        diag = np.diagonal(chol, axis1=1, axis2=2)
+        if not np.all(diag > 0):  # pragma: no cover - cholesky guarantees it on finite input
+            raise ValueError("cov is not positive definite")
+        eye = np.eye(d)
+        chol_inv = np.stack([solve_triangular(c, eye, lower=True) for c in chol])
+        self._A = _readonly(A)
+        self._cov = _readonly(cov)
+        self._rho = _readonly(rho)
+        self._chol = _readonly(chol)
+        self._chol_inv = _readonly(chol_inv)
+        self._logdet = _readonly(2.0 * np.log(diag).sum(axis=1))
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_means(
+        cls,
+        means: np.ndarray,
+        cov: np.ndarray,
+        gating: np.ndarray | None = None,
+        *,
+        dim_context: int = 0,
+    ) -> GaussianMixturePolicy:
+        """Policy whose sub-policies do not (yet) depend on the context.
+
+        Parameters
+        ----------
+        means : array, shape (K, dθ)
+            Constant means μ_j.
+        cov : array, shape (dθ, dθ) or (K, dθ, dθ)
+            One covariance for all components, or one each.
+        gating : array, shape (K,), optional
+            Constant gating probabilities (positive, summing to one); default uniform.
+        dim_context : int
+            Context dimension dx.
+        """
+        means = check_array(means, "means")
+        if means.ndim != 2:
+            raise ValueError(f"means must have shape (K, dθ), got {means.shape}")
+        K, d = means.shape
+        if int(dim_context) != dim_context or dim_context < 0:
+            raise ValueError(f"dim_context must be an integer ≥ 0, got {dim_context!r}")
+        cov = check_array(cov, "cov")
+        if cov.shape == (d, d):
+            cov = np.broadcast_to(cov, (K, d, d))
+        A = np.zeros((K, d, dim_context + 1))
+        A[:, :, -1] = means
+        rho = np.zeros((K, n_quadratic_features(dim_context)))
+        if gating is not None:
+            gating = check_array(gating, "gating", (K,))
+            if np.any(gating <= 0) or abs(gating.sum() - 1.0) > 1e-9:
+                raise ValueError("gating must be positive and sum to one")
+            rho[:, 0] = np.log(gating) - np.log(gating).mean()
+        return cls(A=A, cov=cov, rho=rho)
+
+    def replace(
+        self,
+        A: np.ndarray | None = None,
+        cov: np.ndarray | None = None,
+        rho: np.ndarray | None = None,
+    ) -> GaussianMixturePolicy:
+        """New policy with some arrays replaced (this one is unchanged)."""
+        return GaussianMixturePolicy(
+            A=self._A if A is None else A,
+            cov=self._cov if cov is None else cov,
+            rho=self._rho if rho is None else rho,
+        )
+
+    # ------------------------------------------------------------------ attributes
+
+    @property
+    def A(self) -> np.ndarray:
+        """Mean maps, shape (K, dθ, dx + 1) (read-only)."""
+        return self._A
+
+    @property
+    def cov(self) -> np.ndarray:
+        """Covariances, shape (K, dθ, dθ) (read-only)."""
+        return self._cov
+
+    @property
+    def rho(self) -> np.ndarray:
+        """Gating parameters, shape (K, dφ) (read-only)."""
+        return self._rho
+
+    @property
+    def cholesky(self) -> np.ndarray:
+        """Lower Cholesky factors of ``cov``, shape (K, dθ, dθ) (read-only)."""
+        return self._chol
+
+    @property
+    def precision(self) -> np.ndarray:
+        """Inverse covariances Σ_j⁻¹, shape (K, dθ, dθ)."""
+        return np.swapaxes(self._chol_inv, 1, 2) @ self._chol_inv
+
+    @property
+    def logdet_cov(self) -> np.ndarray:
+        """log |Σ_j|, shape (K,)."""
+        return self._logdet
+
+    @property
+    def n_components(self) -> int:
+        """K, the number of sub-policies."""
+        return self._A.shape[0]
+
+    @property
+    def dim_theta(self) -> int:
+        """dθ, the parameter dimension."""
+        return self._A.shape[1]
+
+    @property
+    def dim_context(self) -> int:
+        """dx, the context dimension (0 for a context-free policy)."""
+        return self._A.shape[2] - 1
+
+    def __repr__(self) -> str:
+        return (
+            f"GaussianMixturePolicy(K={self.n_components}, dim_theta={self.dim_theta}, "
+            f"dim_context={self.dim_context})"
+        )
+
+    # ------------------------------------------------------------------ checks
+
+    def check_contexts(self, contexts: np.ndarray) -> np.ndarray:
+        """Validated float copy of ``contexts`` (n, dx)."""
+        return check_array(contexts, "contexts", (None, self.dim_context))
+
+    def check_thetas(self, thetas: np.ndarray, n: int) -> np.ndarray:
+        """Validated float copy of ``thetas`` (n, dθ)."""
+        return check_array(thetas, "thetas", (n, self.dim_theta))
+
+    # ------------------------------------------------------------------ densities
+
+    def means(self, contexts: np.ndarray) -> np.ndarray:
+        """Sub-policy means μ_j(x_i), shape (n, K, dθ)."""
+        psi = linear_features(self.check_contexts(contexts))
+        return np.swapaxes(psi @ np.swapaxes(self._A, 1, 2), 0, 1)
+
+    def gating_log_probs(self, contexts: np.ndarray) -> np.ndarray:
+        """log π(j|x_i), shape (n, K)."""
+        phi = quadratic_features(self.check_contexts(contexts))
+        return log_softmax(phi @ self._rho.T, axis=1)
+
+    def gating_probs(self, contexts: np.ndarray) -> np.ndarray:
+        """π(j|x_i), shape (n, K); rows sum to one."""
+        return np.exp(self.gating_log_probs(contexts))
+
+    def component_log_probs(self, contexts: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+        """log N(θ_i | μ_j(x_i), Σ_j) for every sample and component, shape (n, K)."""
+        contexts = self.check_contexts(contexts)
+        thetas = self.check_thetas(thetas, contexts.shape[0])
+        return self._component_log_probs(contexts, thetas, np.arange(self.n_components))
+
+    def _component_log_probs(
+        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray
+    ) -> np.ndarray:
+        """Unchecked log densities of the given components, shape (n, len(components))."""
+        return _log_density(
+            thetas,
+            linear_features(contexts),
+            self._A[components],
+            self._chol_inv[components],
+            self._logdet[components],
+        )
+
+    def joint_log_probs(self, contexts: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+        """log π(j|x_i) + log N(θ_i|μ_j(x_i), Σ_j), shape (n, K)."""
+        return self.gating_log_probs(contexts) + self.component_log_probs(contexts, thetas)
+
+    def log_prob(self, contexts: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+        """Mixture log density log π(θ_i|x_i), shape (n,)."""
+        return logsumexp(self.joint_log_probs(contexts, thetas), axis=1)
+
+    def responsibilities(self, contexts: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+        """π(j|x_i, θ_i), shape (n, K); rows sum to one."""
+        joint = self.joint_log_probs(contexts, thetas)
+        return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+
+    # ------------------------------------------------------------------ sampling
+
+    def sample(
+        self,
+        contexts: np.ndarray,
+        rng: np.random.Generator,
+        components: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Draw j_i ~ π(j|x_i) and θ_i ~ N(μ_j(x_i), Σ_j).
+
+        Parameters
+        ----------
+        contexts : array, shape (n, dx)
+        rng : numpy.random.Generator
+        components : int array, shape (n,), optional
+            Draw from these sub-policies instead of sampling them from the gating.
+
+        Returns
+        -------
+        thetas : array, shape (n, dθ)
+        components : int array, shape (n,)
+        """
+        contexts = self.check_contexts(contexts)
+        rng = check_rng(rng)
+        n = contexts.shape[0]
+        if components is None:
+            cdf = np.cumsum(self.gating_probs(contexts), axis=1)
+            u = rng.random(n)[:, None] * cdf[:, -1:]
+            components = np.minimum((cdf <= u).sum(axis=1), self.n_components - 1)
+        else:
+            components = np.asarray(components)
+            if (
+                components.shape != (n,)
+                or not np.issubdtype(components.dtype, np.integer)
+                or np.any((components < 0) | (components >= self.n_components))
+            ):
+                raise ValueError(
+                    f"components must be integers in [0, {self.n_components}) of shape ({n},)"
+                )
+        psi = linear_features(contexts)
+        mean = np.einsum("ndp,np->nd", self._A[components], psi)
+        eps = rng.standard_normal((n, self.dim_theta))
+        thetas = mean + np.einsum("nij,nj->ni", self._chol[components], eps)
+        return thetas, components.astype(np.intp)
+
+    # ------------------------------------------------------------------ information measures
+
+    def component_entropy(self) -> np.ndarray:
+        """Differential entropies H(π_j) = ½ log|2πe Σ_j|, shape (K,)."""
+        return 0.5 * (self._logdet + self.dim_theta * (_LOG_2PI + 1.0))
+
+    def component_kl(
+        self,
+        other: GaussianMixturePolicy,
+        contexts: np.ndarray,
+        weights: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Expected KL(self_j || other_j) over contexts, per component, shape (K,).
+
+        Parameters
+        ----------
+        other : GaussianMixturePolicy
+            Same shapes as this policy (typically the policy before an update).
+        contexts : array, shape (n, dx)
+        weights : array, shape (n, K) or (n,), optional
+            Context weights of each component's expectation (normalised per component here);
+            LaDiPS uses the old gating probabilities q(j|x_i). Default: uniform.
+        """
+        self._check_same_shape(other)
+        contexts = self.check_contexts(contexts)
+        n, K = contexts.shape[0], self.n_components
+        w = np.ones((n, K)) if weights is None else np.asarray(weights, dtype=float)
+        if w.ndim == 1:
+            w = np.broadcast_to(w[:, None], (n, K))
+        w = w / w.sum(axis=0, keepdims=True)
+        psi = linear_features(contexts)
+        moment = np.einsum("nk,np,nq->kpq", w, psi, psi)
+        return expected_gaussian_kl(
+            self._A, self._cov, self._logdet, other._A, other.precision, other._logdet, moment
+        )
+
+    def gating_kl(self, other: GaussianMixturePolicy, contexts: np.ndarray) -> float:
+        """mean_i KL(self(·|x_i) || other(·|x_i)) of the gatings."""
+        self._check_same_shape(other)
+        log_p = self.gating_log_probs(contexts)
+        log_q = other.gating_log_probs(contexts)
+        return float(np.mean(np.sum(np.exp(log_p) * (log_p - log_q), axis=1)))
+
+    def gating_entropy(self, contexts: np.ndarray) -> float:
+        """mean_i H(π(·|x_i)) of the gating, in nats."""
+        log_p = self.gating_log_probs(contexts)
+        return float(np.mean(-np.sum(np.exp(log_p) * log_p, axis=1)))
+
+    def _check_same_shape(self, other: GaussianMixturePolicy) -> None:
+        if not isinstance(other, GaussianMixturePolicy) or other._A.shape != self._A.shape:
+            raise ValueError("other must be a GaussianMixturePolicy of the same shape")
+
+    # ------------------------------------------------------------------ persistence
+
+    def to_bytes(self) -> bytes:
+        """The policy as ``.npz`` bytes (exact round trip with :meth:`from_bytes`)."""
+        buf = io.BytesIO()
+        np.savez(buf, format=np.array(_FORMAT), A=self._A, cov=self._cov, rho=self._rho)
+        return buf.getvalue()
+
+    @classmethod
+    def from_bytes(cls, data: bytes, *, source: str = "data") -> GaussianMixturePolicy:
+        """Policy from :meth:`to_bytes` output; a corrupt input raises ``ValueError``."""
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as f:
+                if str(f["format"]) != _FORMAT:
+                    raise ValueError(f"{source} is not a saved GaussianMixturePolicy")
+                return cls(A=f["A"], cov=f["cov"], rho=f["rho"])
+        except (OSError, KeyError, EOFError, zipfile.BadZipFile) as err:
+            raise ValueError(f"{source} is not a readable saved policy: {err}") from None
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Save to a ``.npz`` file, atomically."""
+        atomic_write_bytes(path, self.to_bytes())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> GaussianMixturePolicy:
+        """Load a policy saved with :meth:`save`."""
+        return cls.from_bytes(Path(path).read_bytes(), source=str(path))
+
+    def equals(self, other: object) -> bool:
+        """Bit-for-bit equality of the parameters."""
+        return (
+            isinstance(other, GaussianMixturePolicy)
+            and np.array_equal(self._A, other._A)
+            and np.array_equal(self._cov, other._cov)
+            and np.array_equal(self._rho, other._rho)
+        )

@@ -1,0 +1,446 @@
+"""LaDiPS and contextual MORE: duals, reward model, guarantees of every update, learning, robustness."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import ladips
+from ladips import ContextualMORE, GaussianMixturePolicy, LaDiPS
+from ladips.learners.ladips import (
+    QuadraticModel,
+    _SubpolicyProblem,
+    fit_quadratic_model,
+    gating_dual,
+    subpolicy_dual,
+)
+from ladips.tasks import ContextualQuadratic, FourOptima
+
+TOL = 1e-3  # the learners' default bound tolerance
+
+
+def random_spd(rng, d, scale=1.0):
+    B = rng.standard_normal((d, d))
+    return scale * (B @ B.T / d + 0.2 * np.eye(d))
+
+
+def random_policy(rng, K=3, d=3, dx=1, spread=1.0):
+    A = spread * rng.standard_normal((K, d, dx + 1))
+    cov = np.stack([random_spd(rng, d) for _ in range(K)])
+    rho = 0.5 * rng.standard_normal((K, ladips.policy.n_quadratic_features(dx)))
+    return GaussianMixturePolicy(A=A, cov=cov, rho=rho)
+
+
+def random_problem(rng, d=3, dx=1, definite=True):
+    p = dx + 1
+    Q = -random_spd(rng, d + dx) if definite else rng.standard_normal((d + dx, d + dx))
+    Q = 0.5 * (Q + Q.T)
+    model = QuadraticModel(Q=Q, linear=rng.standard_normal(d + dx), const=0.0)
+    psi = np.c_[rng.standard_normal((20, dx)), np.ones(20)]
+    C = psi.T @ psi / 20
+    return _SubpolicyProblem.build(
+        rng.standard_normal((d, p)), random_spd(rng, d), model, C, xi=0.7, beta=-1.0
+    )
+
+
+def central_difference(f, x, h=1e-6):
+    grad = np.zeros_like(x)
+    for k in range(len(x)):
+        e = np.zeros_like(x)
+        e[k] = h * max(1.0, abs(x[k]))
+        grad[k] = (f(x + e) - f(x - e)) / (2 * e[k])
+    return grad
+
+
+# ----------------------------------------------------------------------------- duals
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_subpolicy_dual_gradient_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    pb = random_problem(rng)
+    for params in ([1.3, 0.4], [0.2, 2.0], [5.0, 0.0]):
+        params = np.array(params)
+        _, grad = subpolicy_dual(params, pb)
+        fd = central_difference(lambda p: subpolicy_dual(p, pb)[0], params)
+        np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_gating_dual_gradient_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    logits = rng.standard_normal((30, 4))
+    log_q = logits - np.log(np.exp(logits).sum(axis=1, keepdims=True))
+    R = rng.standard_normal((30, 4))
+    for params in ([1.0, 0.5], [0.1, 3.0], [4.0, 0.0]):
+        params = np.array(params)
+        _, grad = gating_dual(params, log_q, R, 0.3, 1.0)
+        fd = central_difference(lambda p: gating_dual(p, log_q, R, 0.3, 1.0)[0], params)
+        np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-6)
+
+
+def test_non_positive_definite_lambda_is_handled():
+    """A model with positive curvature makes Λ = ηP − 2Q_θθ indefinite for small η."""
+    rng = np.random.default_rng(3)
+    pb = random_problem(rng, definite=False)
+    pb = _SubpolicyProblem(**{**pb.__dict__, "Qtt": random_spd(rng, 3, scale=5.0)})
+    eta_lo = pb.eta_min()
+    assert eta_lo > 1e-3
+    assert subpolicy_dual(np.array([0.5 * eta_lo, 1.0]), pb)[0] == np.inf
+    assert pb.solve(0.5 * eta_lo, 1.0) is None
+    _, cov_new = pb.solve(1.01 * eta_lo, 1.0)
+    assert np.all(np.linalg.eigvalsh(cov_new) > 0)
+    learner = LaDiPS(random_policy(rng, K=1, d=3), xi=0.7, epsilon=0.5, h=1.0)
+    solution = learner._solve_subpolicy(pb)
+    assert solution is not None and solution[1][0] >= eta_lo
+
+
+# ----------------------------------------------------------------------------- reward model
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_reward_model_recovers_a_noise_free_quadratic(seed):
+    rng = np.random.default_rng(seed)
+    dz = 5
+    Q = -random_spd(rng, dz)
+    lin, const = rng.standard_normal(dz), 0.7
+    z = 3.0 * rng.standard_normal((400, dz)) + 10.0
+    r = np.sum((z @ Q) * z, axis=1) + z @ lin + const
+    w = rng.random(400)
+    w /= w.sum()
+    model = fit_quadratic_model(z, r, w, ridge=0.0)
+    mean, sd = w @ r, np.sqrt(w @ (r - w @ r) ** 2)  # the model is in standardised reward units
+    np.testing.assert_allclose(model.Q * sd, Q, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(model.linear * sd, lin, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(model(z) * sd + mean, r, rtol=1e-8, atol=1e-8)
+    assert model.const * sd + mean == pytest.approx(const, abs=1e-6)
+
+
+def test_reward_model_is_negative_semidefinite_and_halves_off_diagonals():
+    rng = np.random.default_rng(0)
+    z = rng.standard_normal((300, 3))
+    r = z[:, 0] * z[:, 1] - z[:, 2] ** 2  # indefinite: cross term coefficient 1 → Q01 = 0.5
+    w = np.full(300, 1 / 300)
+    model = fit_quadratic_model(z, r, w)
+    assert np.linalg.eigvalsh(model.Q).max() <= 1e-12
+    rng2 = np.random.default_rng(1)
+    r2 = -(z[:, 0] ** 2) - z[:, 1] ** 2 + 0.5 * z[:, 0] * z[:, 1] + 0 * rng2.random()
+    model2 = fit_quadratic_model(z, r2, w, ridge=0.0)
+    sd = np.sqrt(w @ (r2 - w @ r2) ** 2)
+    assert model2.Q[0, 1] * sd == pytest.approx(0.25, rel=1e-8)
+
+
+def test_reward_model_survives_concentrated_weights():
+    rng = np.random.default_rng(0)
+    z = rng.standard_normal((200, 4))
+    r = -np.sum(z**2, axis=1)
+    w = np.full(200, 1e-300)
+    w[7] = 1.0
+    w /= w.sum()
+    model = fit_quadratic_model(z, r, w)
+    assert np.all(np.isfinite(model.Q)) and np.all(np.isfinite(model.linear))
+
+
+# ----------------------------------------------------------------------------- guarantees
+
+
+def check_update(learner, old, metrics, contexts):
+    """The bounds of SPEC §2.4, computed from the returned policy itself."""
+    new = learner.policy
+    assert new is not old
+    q_ctx = old.gating_probs(contexts)
+    kl = new.component_kl(old, contexts, q_ctx)
+    ent_new, ent_old = new.component_entropy(), old.component_entropy()
+    updated = ~(metrics["sub_failed"] | metrics["sub_starved"])
+    assert np.all(kl[updated] <= learner.xi * (1 + TOL) + 1e-12)
+    assert np.all(ent_new[updated] >= ent_old[updated] - learner.h - TOL)
+    frozen = ~updated
+    np.testing.assert_array_equal(new.A[frozen], old.A[frozen])
+    assert new.gating_kl(old, contexts) <= learner.epsilon * (1 + TOL) + 1e-12
+    assert new.gating_entropy(contexts) >= min(learner.alpha, old.gating_entropy(contexts)) - TOL
+    for j in range(new.n_components):
+        assert np.all(np.linalg.eigvalsh(new.cov[j]) > 0)
+    probs = new.gating_probs(contexts)
+    assert np.all(np.isfinite(probs)) and np.allclose(probs.sum(axis=1), 1.0)
+    for arr in (new.A, new.cov, new.rho):
+        assert np.all(np.isfinite(arr))
+    np.testing.assert_allclose(metrics["sub_kl"], kl)
+    return kl, updated
+
+
+def make_rewards(kind, thetas, contexts, scale, rng):
+    base = {
+        "quadratic": lambda: -np.sum((thetas - contexts.sum(axis=1, keepdims=True)) ** 2, axis=1),
+        "multimodal": lambda: (
+            -np.min([np.sum((thetas - c) ** 2, axis=1) for c in (-1.5, 0.0, 1.5)], axis=0)
+        ),
+        "constant": lambda: np.zeros(len(thetas)),
+        "outlier": lambda: np.where(np.arange(len(thetas)) == 3, 1e6, -np.sum(thetas**2, axis=1)),
+        "rastrigin": lambda: -np.sum(thetas**2 - np.cos(2 * np.pi * thetas), axis=1),
+    }[kind]()
+    return scale * base
+
+
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    kind=st.sampled_from(["quadratic", "multimodal", "constant", "outlier", "rastrigin"]),
+    log_scale=st.sampled_from([-9, -3, 0, 3, 12]),
+    K=st.integers(1, 4),
+    dx=st.integers(0, 2),
+    alpha_frac=st.sampled_from([0.0, 0.5, 0.99]),
+)
+def test_every_update_respects_its_bounds(seed, kind, log_scale, K, dx, alpha_frac):
+    rng = np.random.default_rng(seed)
+    d = 3
+    policy = random_policy(rng, K=K, d=d, dx=dx)
+    learner = LaDiPS(policy, xi=0.5, epsilon=0.3, h=1.0, alpha=alpha_frac * np.log(K))
+    for _ in range(2):
+        contexts = rng.uniform(-1, 1, (120, dx))
+        old = learner.policy
+        thetas = learner.ask(contexts, rng)
+        rewards = make_rewards(kind, thetas, contexts, 10.0**log_scale, rng)
+        metrics = learner.tell(contexts, thetas, rewards)
+        kl, updated = check_update(learner, old, metrics, contexts)
+        active = updated & (metrics["sub_eta"] > 1e-6)  # KL multiplier positive: bound active
+        assert np.all(kl[active] >= 0.9 * learner.xi)
+        if K > 1 and metrics["gating_eta"] > 1e-6 and not metrics["gating_failed"]:
+            assert metrics["gating_kl"] >= 0.9 * learner.epsilon
+
+
+def test_affine_reward_transform_leaves_the_update_unchanged():
+    rng = np.random.default_rng(7)
+    policy = random_policy(rng, K=3, d=3, dx=1)
+    contexts = rng.uniform(-1, 1, (200, 1))
+    thetas, _ = policy.sample(contexts, rng)
+    rewards = -np.sum((thetas - 0.5) ** 2, axis=1)
+    results = []
+    for a, b in ((1.0, 0.0), (1e-7, 3.0), (5e8, -1e9)):
+        learner = LaDiPS(policy, xi=0.5, epsilon=0.3, h=1.0, alpha=0.5)
+        learner.tell(contexts, thetas, a * rewards + b)
+        results.append(learner.policy)
+    for other in results[1:]:
+        for name in ("A", "cov", "rho"):
+            np.testing.assert_allclose(
+                getattr(other, name), getattr(results[0], name), rtol=1e-6, atol=1e-6
+            )
+
+
+def test_starved_components_are_skipped_and_reported():
+    rng = np.random.default_rng(0)
+    policy = random_policy(rng, K=3, d=3, dx=1)
+    rho, A = policy.rho.copy(), policy.A.copy()
+    rho[2, 0] = -60.0  # gating probability ≈ e^-60: no sample is drawn from it ...
+    A[2, :, -1] += 20.0  # ... and none lies near it, so its responsibilities pick out one sample
+    policy = policy.replace(A=A, rho=rho)
+    learner = LaDiPS(policy, xi=0.5, epsilon=0.3, h=1.0)
+    contexts = rng.uniform(-1, 1, (200, 1))
+    thetas = learner.ask(contexts, rng)
+    metrics = learner.tell(contexts, thetas, -np.sum(thetas**2, axis=1))
+    assert metrics["sub_starved"].tolist() == [False, False, True]
+    assert not metrics["sub_failed"].any() and metrics["failures"] == 0
+    assert metrics["sub_ess"][2] < learner.min_ess
+    np.testing.assert_array_equal(learner.policy.A[2], policy.A[2])
+    np.testing.assert_array_equal(learner.policy.cov[2], policy.cov[2])
+
+
+def test_failed_dual_keeps_the_old_parameters(monkeypatch):
+    rng = np.random.default_rng(0)
+    policy = random_policy(rng, K=2, d=3, dx=1)
+    learner = LaDiPS(policy, xi=0.5, epsilon=0.3, h=1.0)
+    monkeypatch.setattr(learner, "_solve_subpolicy", lambda pb: None)
+    contexts = rng.uniform(-1, 1, (100, 1))
+    thetas = learner.ask(contexts, rng)
+    metrics = learner.tell(contexts, thetas, -np.sum(thetas**2, axis=1))
+    assert metrics["sub_failed"].all() and metrics["failures"] >= 2
+    np.testing.assert_array_equal(learner.policy.A, policy.A)
+    np.testing.assert_array_equal(learner.policy.cov, policy.cov)
+
+
+# ----------------------------------------------------------------------------- reuse
+
+
+def test_sample_reuse_weights_and_buffer():
+    rng = np.random.default_rng(0)
+    task = ContextualQuadratic(dim_theta=3)
+    learner = ContextualMORE(task.initial_policy(1, rng), xi=0.5, h=1.0, max_samples=120)
+    q0 = learner.policy
+    x1 = task.sample_contexts(50, rng)
+    t1 = learner.ask(x1, rng)
+    m1 = learner.tell(x1, t1, task.evaluate(x1, t1))
+    assert m1["n_samples"] == 50 and m1["reuse_ess"] == pytest.approx(50)
+    q1 = learner.policy
+    x2 = task.sample_contexts(50, rng)
+    t2 = learner.ask(x2, rng)
+    m2 = learner.tell(x2, t2, task.evaluate(x2, t2))
+    assert m2["n_samples"] == 100
+    c = np.r_[np.exp(q1.log_prob(x1, t1) - q0.log_prob(x1, t1)), np.ones(50)]
+    c /= c.mean()
+    assert m2["reuse_ess"] == pytest.approx(c.sum() ** 2 / np.sum(c**2), rel=1e-10)
+    for _ in range(3):
+        x = task.sample_contexts(50, rng)
+        t = learner.ask(x, rng)
+        m = learner.tell(x, t, task.evaluate(x, t))
+    assert m["n_samples"] == 120 and learner._kept[0].shape[0] == 120
+    assert 1 <= m["reuse_ess"] <= 120
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+def expected_reward(task, policy, rng, n=4000):
+    x = task.sample_contexts(n, rng)
+    t, _ = policy.sample(x, rng)
+    return float(task.evaluate(x, t).mean())
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_contextual_more_solves_the_contextual_quadratic(seed):
+    rng = np.random.default_rng(seed)
+    task = ContextualQuadratic()
+    learner = ContextualMORE(task.initial_policy(1, rng), xi=1.0, h=1.0)
+    best = -np.inf
+    for _ in range(100):
+        ladips.optimize(learner, task, 1, 200, rng)
+        best = max(best, expected_reward(task, learner.policy, rng, 1000))
+        if best >= -1e-3:
+            break
+    assert best >= -1e-3
+
+
+def four_optima_run(seed, alpha_frac, power=1.0, same_start=False, K=8, iterations=100):
+    rng = np.random.default_rng(seed)
+    task = FourOptima()
+    if same_start:
+        means = rng.normal(0.0, 0.1, (K, 2))
+        policy = GaussianMixturePolicy.from_means(means, 4.0 * np.eye(2), dim_context=1)
+    else:
+        policy = task.initial_policy(K, rng)
+    learner = LaDiPS(
+        policy,
+        xi=1.0,
+        epsilon=0.5,
+        h=0.5 if same_start else 1.0,
+        alpha=alpha_frac * np.log(K),
+        responsibility_power=power,
+    )
+    ladips.optimize(learner, task, iterations, 400, rng)
+    return task.covered_optima(learner.policy, task.sample_contexts(200, rng))
+
+
+def test_entropy_bound_keeps_optima_covered_short():
+    diverse = [four_optima_run(s, 0.99) for s in range(2)]
+    greedy = [four_optima_run(s, 0.0) for s in range(2)]
+    assert min(diverse) >= 3 and sum(diverse) > sum(greedy)
+
+
+@pytest.mark.slow
+def test_entropy_bound_keeps_optima_covered():
+    diverse = [four_optima_run(s, 0.99) for s in range(6)]
+    greedy = [four_optima_run(s, 0.0) for s in range(6)]
+    assert sum(c >= 3 for c in diverse) >= 5 and sum(diverse) > sum(greedy)
+
+
+def test_responsibility_power_separates_identical_starts_short():
+    assert four_optima_run(0, 0.99, power=3.0, same_start=True) == 4
+
+
+@pytest.mark.slow
+def test_responsibility_power_separates_identical_starts():
+    sharp = [four_optima_run(s, 0.99, power=3.0, same_start=True) for s in range(5)]
+    plain = [four_optima_run(s, 0.99, power=1.0, same_start=True) for s in range(5)]
+    assert sum(c == 4 for c in sharp) >= 4 and sum(sharp) > sum(plain)
+
+
+# ----------------------------------------------------------------------------- determinism & API
+
+
+def test_same_seed_gives_bit_identical_policy():
+    def run():
+        rng = np.random.default_rng(42)
+        task = FourOptima()
+        learner = LaDiPS(task.initial_policy(4, rng), alpha=0.5 * np.log(4))
+        ladips.optimize(learner, task, 20, 100, rng)
+        return learner.policy
+
+    assert run().equals(run())
+
+
+def test_tell_does_not_modify_its_arguments_and_keeps_the_old_policy():
+    rng = np.random.default_rng(0)
+    policy = random_policy(rng)
+    learner = LaDiPS(policy, xi=0.5, epsilon=0.3, h=1.0)
+    contexts = rng.uniform(-1, 1, (100, 1))
+    thetas = learner.ask(contexts, rng)
+    rewards = -np.sum(thetas**2, axis=1)
+    copies = [a.copy() for a in (contexts, thetas, rewards)]
+    A_before = policy.A.copy()
+    learner.tell(contexts, thetas, rewards)
+    for a, b in zip((contexts, thetas, rewards), copies, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(policy.A, A_before)
+    assert learner.policy is not policy
+
+
+def test_ask_returns_components():
+    rng = np.random.default_rng(0)
+    learner = LaDiPS(random_policy(rng))
+    thetas, comps = learner.ask(np.zeros((5, 1)), rng, return_components=True)
+    assert thetas.shape == (5, 3) and comps.shape == (5,)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"xi": 0.0}, "xi must be finite and > 0"),
+        ({"epsilon": -1.0}, "epsilon"),
+        ({"h": np.nan}, "h must be finite"),
+        ({"alpha": 2.0}, r"alpha must be in \[0, ln K\]"),
+        ({"alpha": -0.1}, "alpha"),
+        ({"responsibility_power": -1}, "responsibility_power"),
+        ({"max_samples": 1.5}, "max_samples"),
+    ],
+)
+def test_bad_hyper_parameters(kwargs, match):
+    policy = random_policy(np.random.default_rng(0), K=3)
+    with pytest.raises(ValueError, match=match):
+        LaDiPS(policy, **kwargs)
+
+
+def test_bad_tell_arguments():
+    rng = np.random.default_rng(0)
+    learner = LaDiPS(random_policy(rng))
+    x, t, r = np.zeros((4, 1)), np.zeros((4, 3)), np.zeros(4)
+    with pytest.raises(ValueError, match="contexts must have shape"):
+        learner.tell(np.zeros((4, 2)), t, r)
+    with pytest.raises(ValueError, match="thetas must have shape"):
+        learner.tell(x, np.zeros((3, 3)), r)
+    with pytest.raises(ValueError, match=r"rewards contains NaN or inf at index \(2,\)"):
+        learner.tell(x, t, np.array([0.0, 1.0, np.nan, 0.0]))
+    with pytest.raises(ValueError, match="contexts contains NaN"):
+        learner.tell(np.array([[np.inf]] * 4), t, r)
+    with pytest.raises(ValueError, match="policy must be a GaussianMixturePolicy"):
+        LaDiPS("policy")
+    with pytest.raises(ValueError, match="K = 1"):
+        ContextualMORE(random_policy(rng, K=2))
+
+
+def test_nonfinite_rewards_can_be_dropped():
+    rng = np.random.default_rng(0)
+    learner = LaDiPS(random_policy(rng), nonfinite="drop")
+    x = rng.uniform(-1, 1, (100, 1))
+    t = learner.ask(x, rng)
+    r = -np.sum(t**2, axis=1)
+    r[[3, 7]] = np.nan
+    metrics = learner.tell(x, t, r)
+    assert metrics["dropped"] == 2 and metrics["n_samples"] == 98
+
+
+def test_optimize_callback_can_stop():
+    rng = np.random.default_rng(0)
+    task = ContextualQuadratic()
+    learner = ContextualMORE(task.initial_policy(1, rng))
+    history = ladips.optimize(learner, task, 50, 50, rng, callback=lambda it, lr, m: it == 2)
+    assert len(history) == 3 and "mean_reward" in history[0]
+    assert learner.n_updates == 3
