@@ -1,0 +1,560 @@
+r"""HiREPS and C-REPS, the sample-reweighting baselines (SPEC §3).
+
+C. Daniel, G. Neumann, J. Peters: "Hierarchical Relative Entropy Policy Search", AISTATS 2012; and
+C. Daniel, G. Neumann, O. Kroemer, J. Peters: "Hierarchical Relative Entropy Policy Search", JMLR
+17, 2016. C-REPS: A. Kupcsik, M. P. Deisenroth, J. Peters, G. Neumann: "Data-Efficient
+Generalization of Robot Skills with Contextual Policy Search", AAAI 2013; M. P. Deisenroth, G.
+Neumann, J. Peters: "A Survey on Policy Search for Robotics", 2013.
+
+One update from the samples (x_i, θ_i, r_i), i = 1..N, of the old mixture q:
+
+1. **Responsibilities** p̃_io = q(o|x_i, θ_i) of the old mixture (the EM-style lower bound), in log
+   space and clipped at −10⁶ (:func:`log_responsibilities`); κ = ``kappa`` × the unweighted batch
+   mean of H(p̃(·|x_i, θ_i)) (:func:`entropy_bound`).
+2. **Dual** (:func:`hireps_dual`) over (η, x = ξ/η, v), in the reference form
+
+   .. math::
+
+       g = ηε + ηxκ + v^\top\hat φ + m + η \log(Z/N),\quad
+       Z = \sum_{i,o} c_i\, p̃_{io}^{1+x} e^{(A_i - m)/η},\quad A_i = r_i - v^\top φ_i,\quad
+       m = \max_i A_i,
+
+   with standardised rewards r, value features φ = the quadratic context features without the
+   constant, standardised (and whitened, :func:`value_features`), and φ̂ = Σ_i c_i φ_i / Σ_i c_i
+   (= mean_i φ_i without reuse). Minimised by L-BFGS-B with its analytic gradient, η ∈ [1e-8,
+   1e8], x ∈ [0, 1e3], from η = 1, x = 0, v = 0 and then η ∈ {0.1, 10, 0.01, 100}
+   (:func:`solve_dual`). The sample weights are W_io ∝ c_i p̃_io^{1+x} e^{(A_i − m)/η}.
+3. **Checks** on the weights themselves (never on the optimiser's ``success`` flag): KL
+   Σ_i w_i log(N w_i / c_i) ≤ ε(1 + 10⁻⁴), weighted cross-entropy −Σ_io W_io log p̃_io ≤ κ + 10⁻⁴
+   (an upper bound of the expected entropy of p(o|x, θ)), feature matching max |Σ_i w_i φ_i − φ̂| <
+   10⁻⁶. If no start passes, the old policy is kept and ``failed`` is reported.
+4. **Weighted maximum-likelihood refit** (:func:`refit_policy`): the softmax gating by weighted
+   multinomial logistic regression of the soft targets W_io / Σ_o W_io with sample weights Σ_o W_io
+   (Newton/IRLS, L2 10⁻⁶ on standardised quadratic features, centred ρ); every option by weighted
+   linear-Gaussian regression with weights W_io (mean ridge 10⁻⁶, intercept free; biased ML
+   covariance + 10⁻⁶·tr(Σ)/dθ·I). An option whose weights have an effective sample size below
+   ``min_ess`` (default dθ + dx + 1) keeps its parameters and is reported as *starved*.
+
+**The KL bound holds for the sample weights, not for the refitted policy.** The weighted ML fit of a
+parametric mixture to the reweighted samples can move further from q than ε (in KL between the
+policies), as in every sample-based REPS; ``kl`` in the metrics is the KL of the weights. (At the
+dual's optimum the KL of W_io over (x, θ, o) against c_i p̃_io / N equals ε; the marginal KL over
+(x, θ) that is checked and reported is smaller by the weighted KL of W(o|x, θ) against p̃.)
+
+Sample reuse: the importance weight c_i of a reused sample (:mod:`ladips.learners.base`) enters as
+the base measure of the reweighting, q_i = c_i / N, so it multiplies the sample weights W_io, and
+the KL is taken against it, and the target of the feature matching is the c-weighted mean φ̂ =
+Σ_i c_i φ_i / Σ_i c_i, so that w_i = c_i / N is always feasible. (Matching the unweighted mean
+instead was measured to be infeasible within ε once the refitted policy has moved far from the
+behaviour policies: HiREPS's refit is not KL-bounded, and the ESS of c then drops to ~3; on a
+table-tennis-like problem with 50 new and up to 1000 kept samples 64–85 of 100 updates failed,
+against none with the c-weighted target.) Without reuse c_i = 1 and φ̂ = mean_i φ_i.
+
+C-REPS (:class:`CREPS`) is the same dual with the entropy term switched off (x fixed to 0 by its
+bounds) on a single-option policy: the weights are c_i e^{(A_i − m)/η} and the refit is one weighted
+linear-Gaussian regression.
+
+Units: the dual is solved in standardised reward units, so the reported η is in those units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+from scipy.special import logsumexp
+
+from .._validation import check_positive
+from ..policy import GaussianMixturePolicy, quadratic_features
+from ._regression import weighted_linear_gaussian, weighted_moments, weighted_softmax_regression
+from .base import Batch, Learner
+
+__all__ = [
+    "CREPS",
+    "DualProblem",
+    "DualSolution",
+    "HiREPS",
+    "effective_sample_sizes",
+    "entropy_bound",
+    "hireps_dual",
+    "log_responsibilities",
+    "refit_policy",
+    "solve_dual",
+    "value_features",
+]
+
+LOG_FLOOR = -1e6
+"""Floor of log p̃ (and of log c): a responsibility of exactly 0 must not give −inf."""
+ETA_BOUNDS = (1e-8, 1e8)
+X_MAX = 1e3
+ETA_STARTS = (1.0, 0.1, 10.0, 0.01, 100.0)
+KL_TOL = 1e-4  # relative
+ENTROPY_TOL = 1e-4  # absolute, nats
+MATCH_TOL = 1e-6  # whitened feature units (see value_features)
+WHITEN_FLOOR = 1e-12
+GATING_RIDGE = 1e-6
+MEAN_RIDGE = 1e-6
+COV_REG = 1e-6
+ACTIVE_GATING = 0.01
+_LBFGS_OPTIONS = {"ftol": 1e-15, "gtol": 1e-11, "maxiter": 2000, "maxls": 50}
+
+
+# ============================================================================ inputs of the dual
+
+
+def log_responsibilities(
+    policy: GaussianMixturePolicy, contexts: np.ndarray, thetas: np.ndarray
+) -> np.ndarray:
+    """log p̃_io = log q(o|x_i, θ_i) of the old mixture, clipped at ``LOG_FLOOR``, shape (n, K)."""
+    joint = policy.joint_log_probs(contexts, thetas)
+    return np.maximum(joint - logsumexp(joint, axis=1, keepdims=True), LOG_FLOOR)
+
+
+def entropy_bound(log_resp: np.ndarray, kappa: float) -> float:
+    """κ = kappa × the unweighted mean over samples of H(p̃(·|x_i, θ_i)), in nats."""
+    return float(kappa * np.mean(-np.sum(np.exp(log_resp) * log_resp, axis=1)))
+
+
+def value_features(contexts: np.ndarray) -> np.ndarray:
+    """Value-function features: quadratic context features without the constant, standardised.
+
+    The columns are standardised with the batch's unweighted moments and then whitened (rotated onto
+    the principal axes of their correlation matrix and scaled to unit variance; axes with a variance
+    below ``WHITEN_FLOOR`` times the largest are dropped, as numerically constant). Whitening is an
+    invertible linear reparameterisation of v, so the dual's solution (the weights) is unchanged; it
+    only conditions the dual: with nearly collinear contexts (table tennis: v_y and v_z almost
+    functions of v_x) L-BFGS-B on the merely standardised features stopped at its iteration limit
+    with a feature-matching error of 1e-5.
+
+    Returns
+    -------
+    features : array, shape (n, F)
+        F ≤ dφ − 1 (0 for dx = 0); mean 0 and identity covariance over the batch.
+    """
+    phi = quadratic_features(contexts)[:, 1:]
+    n = phi.shape[0]
+    mean, scale = weighted_moments(phi, np.full(n, 1.0 / n))
+    z = (phi - mean) / scale
+    if z.shape[1] == 0:
+        return z
+    lam, U = np.linalg.eigh(z.T @ z / n)
+    keep = lam > WHITEN_FLOOR * max(lam.max(), 0.0)
+    return (z @ U[:, keep]) / np.sqrt(lam[keep])
+
+
+@dataclass(frozen=True)
+class DualProblem:
+    """The data of the HiREPS dual.
+
+    Attributes
+    ----------
+    log_resp : array, shape (n, K)
+        log p̃_io, clipped.
+    log_c : array, shape (n,)
+        log importance weights (0 without reuse), floored at ``LOG_FLOOR``.
+    rewards : array, shape (n,)
+        Standardised rewards r_i.
+    features : array, shape (n, F)
+        Standardised, whitened value features φ_i.
+    feature_mean : array, shape (F,)
+        φ̂, the features' target mean (c-weighted batch mean).
+    epsilon : float
+        KL bound ε.
+    kappa : float
+        Entropy bound κ in nats (absolute).
+    """
+
+    log_resp: np.ndarray
+    log_c: np.ndarray
+    rewards: np.ndarray
+    features: np.ndarray
+    feature_mean: np.ndarray
+    epsilon: float
+    kappa: float
+
+    @classmethod
+    def build(
+        cls,
+        log_resp: np.ndarray,
+        contexts: np.ndarray,
+        rewards: np.ndarray,
+        importance: np.ndarray,
+        epsilon: float,
+        kappa: float,
+    ) -> DualProblem:
+        """Standardise rewards (c-weighted moments) and build the value features."""
+        c = importance / importance.sum()
+        mean, scale = weighted_moments(rewards, c)
+        features = value_features(contexts)
+        log_c = np.log(importance, out=np.full_like(importance, LOG_FLOOR), where=importance > 0)
+        return cls(
+            log_resp=log_resp,
+            log_c=np.maximum(log_c, LOG_FLOOR),
+            rewards=(rewards - mean) / scale,
+            features=features,
+            feature_mean=c @ features,
+            epsilon=float(epsilon),
+            kappa=float(kappa),
+        )
+
+    @property
+    def n(self) -> int:
+        return self.rewards.shape[0]
+
+
+# ============================================================================ dual
+
+
+def _log_weights(params: np.ndarray, pb: DualProblem) -> tuple[np.ndarray, np.ndarray, float]:
+    """log of c_i p̃_io^{1+x} e^{(A_i − m)/η} (n, K), the advantages A (n,) and m."""
+    eta, x, v = params[0], params[1], params[2:]
+    A = pb.rewards - pb.features @ v
+    m = float(A.max())
+    log_W = (1.0 + x) * pb.log_resp + ((A - m) / eta + pb.log_c)[:, None]
+    return log_W, A, m
+
+
+def hireps_dual(params: np.ndarray, pb: DualProblem) -> tuple[float, np.ndarray]:
+    r"""The HiREPS dual g(η, x, v) and its analytic gradient (SPEC §3).
+
+    .. math::
+
+        g = ηε + ηxκ + v^\top\hat φ + m + η \log(Z/N)
+
+    With the normalised weights W_io = c_i p̃_io^{1+x} e^{(A_i − m)/η} / Z and w_i = Σ_o W_io:
+
+    * ∂g/∂η = ε + xκ + log(Z/N) − Σ_i w_i (A_i − m)/η
+    * ∂g/∂x = η (κ + Σ_io W_io log p̃_io) = η (κ − cross-entropy)
+    * ∂g/∂v = φ̂ − Σ_i w_i φ_i
+
+    Parameters
+    ----------
+    params : array, shape (2 + F,)
+        (η, x, v).
+    pb : DualProblem
+
+    Returns
+    -------
+    g : float
+    grad : array, shape (2 + F,)
+    """
+    eta, x, v = params[0], params[1], params[2:]
+    log_W, A, m = _log_weights(params, pb)
+    log_Z = float(logsumexp(log_W))
+    W = np.exp(log_W - log_Z)
+    w = W.sum(axis=1)
+    log_zn = log_Z - np.log(pb.n)
+    g = eta * pb.epsilon + eta * x * pb.kappa + v @ pb.feature_mean + m + eta * log_zn
+    grad = np.empty_like(params, dtype=float)
+    grad[0] = pb.epsilon + x * pb.kappa + log_zn - w @ (A - m) / eta
+    grad[1] = eta * (pb.kappa + np.sum(W * pb.log_resp))
+    grad[2:] = pb.feature_mean - w @ pb.features
+    return float(g), grad
+
+
+def sample_weights(params: np.ndarray, pb: DualProblem) -> np.ndarray:
+    """Normalised sample weights W_io (n, K), summing to one over all i and o."""
+    log_W = _log_weights(params, pb)[0]
+    return np.exp(log_W - logsumexp(log_W))
+
+
+@dataclass(frozen=True)
+class DualSolution:
+    """Minimiser of the dual and the checks of its weights.
+
+    Attributes
+    ----------
+    eta, x : float
+        η (standardised reward units) and x = ξ/η.
+    v : array, shape (F,)
+    weights : array, shape (n, K)
+        W_io, summing to one.
+    kl : float
+        Σ_i w_i log(N w_i / c_i), the KL of the sample reweighting over (x, θ).
+    cross_entropy : float
+        −Σ_io W_io log p̃_io.
+    match_error : float
+        max |Σ_i w_i φ_i − φ̂|.
+    ok : bool
+        All three bounds hold (to tolerance) and everything is finite.
+    tries : int
+        Starting points used.
+    """
+
+    eta: float
+    x: float
+    v: np.ndarray
+    weights: np.ndarray
+    kl: float
+    cross_entropy: float
+    match_error: float
+    ok: bool
+    tries: int
+
+
+def _check(params: np.ndarray, pb: DualProblem, tries: int) -> DualSolution:
+    """Weights at ``params`` and the checks of SPEC §3."""
+    W = sample_weights(params, pb)
+    w = W.sum(axis=1)
+    log_ratio = np.log(pb.n * w, out=np.zeros_like(w), where=w > 0) - pb.log_c
+    kl = float(np.sum(np.where(w > 0, w * log_ratio, 0.0)))
+    cross_entropy = float(-np.sum(W * pb.log_resp))
+    match = pb.feature_mean - w @ pb.features
+    match_error = float(np.abs(match).max()) if match.size else 0.0
+    ok = bool(
+        np.all(np.isfinite(params))
+        and np.all(np.isfinite(W))
+        and kl <= pb.epsilon * (1.0 + KL_TOL)
+        and cross_entropy <= pb.kappa + ENTROPY_TOL
+        and match_error < MATCH_TOL
+    )
+    return DualSolution(
+        eta=float(params[0]),
+        x=float(params[1]),
+        v=params[2:].copy(),
+        weights=W,
+        kl=kl,
+        cross_entropy=cross_entropy,
+        match_error=match_error,
+        ok=ok,
+        tries=tries,
+    )
+
+
+def solve_dual(pb: DualProblem, x_max: float = X_MAX) -> DualSolution:
+    """Minimise :func:`hireps_dual` by L-BFGS-B from ``ETA_STARTS`` until the checks pass.
+
+    Parameters
+    ----------
+    pb : DualProblem
+    x_max : float
+        Upper bound of x = ξ/η; 0 switches the entropy term off (C-REPS).
+
+    Returns
+    -------
+    DualSolution
+        The first solution that passes the checks, or else the last one tried (``ok`` False).
+    """
+    F = pb.features.shape[1]
+    bounds = [ETA_BOUNDS, (0.0, x_max)] + [(None, None)] * F
+    solution = None
+    for tries, eta0 in enumerate(ETA_STARTS, 1):
+        start = np.concatenate([[eta0, 0.0], np.zeros(F)])
+        res = minimize(
+            hireps_dual,
+            start,
+            args=(pb,),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options=_LBFGS_OPTIONS,
+        )
+        solution = _check(np.asarray(res.x, dtype=float), pb, tries)
+        if solution.ok:
+            break
+    assert solution is not None
+    return solution
+
+
+# ============================================================================ refit
+
+
+def effective_sample_sizes(weights: np.ndarray) -> np.ndarray:
+    """(Σ_i W_io)² / Σ_i W_io² per option, shape (K,) (0 for an option without weight)."""
+    total = weights.sum(axis=0)
+    sq = np.sum(weights**2, axis=0)
+    return np.divide(total**2, sq, out=np.zeros_like(total), where=sq > 0)
+
+
+def refit_policy(
+    old: GaussianMixturePolicy,
+    contexts: np.ndarray,
+    thetas: np.ndarray,
+    weights: np.ndarray,
+    min_ess: float,
+) -> tuple[GaussianMixturePolicy, np.ndarray, np.ndarray]:
+    """Weighted maximum-likelihood fit of the mixture to the weights W_io (SPEC §3).
+
+    Parameters
+    ----------
+    old : GaussianMixturePolicy
+        Supplies the parameters of starved options and the gating's starting point.
+    contexts : array, shape (n, dx)
+    thetas : array, shape (n, dθ)
+    weights : array, shape (n, K)
+        W_io (any positive scale).
+    min_ess : float
+        Options with a smaller effective sample size keep their parameters.
+
+    Returns
+    -------
+    policy : GaussianMixturePolicy
+    ess : array, shape (K,)
+    starved : bool array, shape (K,)
+
+    Raises
+    ------
+    ValueError
+        If the fitted parameters do not make a valid policy (e.g. a singular covariance).
+    """
+    ess = effective_sample_sizes(weights)
+    starved = (ess < min_ess) | (ess == 0)  # an option without any weight cannot be fitted
+    fit = ~starved
+    A, cov = old.A.copy(), old.cov.copy()
+    if np.any(fit):
+        A[fit], cov[fit] = weighted_linear_gaussian(
+            contexts, thetas, weights[:, fit], MEAN_RIDGE, COV_REG
+        )
+    rho = old.rho
+    if old.n_components > 1:
+        s = weights.sum(axis=1)
+        K = old.n_components
+        targets = np.divide(
+            weights, s[:, None], out=np.full_like(weights, 1.0 / K), where=s[:, None] > 0
+        )
+        rho = weighted_softmax_regression(
+            quadratic_features(contexts), targets, s, GATING_RIDGE, init=old.rho
+        )
+    return GaussianMixturePolicy(A=A, cov=cov, rho=rho), ess, starved
+
+
+# ============================================================================ learners
+
+
+class HiREPS(Learner):
+    """Hierarchical REPS (Daniel, Neumann, Peters, AISTATS 2012 / JMLR 2016) on a mixture policy.
+
+    Parameters
+    ----------
+    policy : GaussianMixturePolicy
+        Initial policy (not modified).
+    epsilon : float
+        ε > 0, bound on the KL of the sample reweighting (not of the refitted policy).
+    kappa : float
+        In (0, 1]: the entropy bound κ as a fraction of the old responsibilities' mean entropy.
+    max_samples : int
+        Sample reuse: up to this many samples per update (SPEC §2.3); 0 keeps none.
+    min_ess : float, optional
+        Starvation threshold of an option; default dθ + dx + 1.
+    nonfinite : {"raise", "drop"}
+        What ``tell`` does with NaN or infinite rewards.
+
+    Notes
+    -----
+    ``tell`` returns ``eta`` and ``x`` (= ξ/η) of the dual, ``kl`` (KL of the sample weights over
+    (x, θ)), ``cross_entropy`` (of the weights against p̃), ``kappa`` (the absolute bound, nats),
+    ``match_error``, ``tries``, ``ess`` and ``starved`` (per option, shape (K,)), ``failed`` (the
+    checks failed at every start: the old policy is kept), and from the returned policy
+    ``gating_entropy``, ``gating_kl`` (against the old gating) and ``active`` (options with mean
+    gating probability ≥ 0.01); plus ``n_samples``, ``reuse_ess``, ``dropped`` from the base class.
+
+    Examples
+    --------
+    >>> import numpy as np, ladips
+    >>> task = ladips.tasks.FourOptima()
+    >>> learner = ladips.HiREPS(task.initial_policy(4, np.random.default_rng(0)))
+    >>> rng = np.random.default_rng(1)
+    >>> contexts = task.sample_contexts(200, rng)
+    >>> thetas = learner.ask(contexts, rng)
+    >>> metrics = learner.tell(contexts, thetas, task.evaluate(contexts, thetas))
+    >>> bool(metrics["kl"] <= 0.5 * (1 + 1e-4)), bool(metrics["failed"])
+    (True, False)
+    """
+
+    _x_max = X_MAX
+
+    def __init__(
+        self,
+        policy: GaussianMixturePolicy,
+        epsilon: float = 0.5,
+        kappa: float = 0.98,
+        *,
+        max_samples: int = 0,
+        min_ess: float | None = None,
+        nonfinite: str = "raise",
+    ) -> None:
+        super().__init__(policy, max_samples=max_samples, nonfinite=nonfinite)
+        self.epsilon = check_positive(epsilon, "epsilon")
+        kappa = check_positive(kappa, "kappa")
+        if kappa > 1.0:
+            raise ValueError(f"kappa must be in (0, 1], got {kappa!r}")
+        self.kappa = kappa
+        default_ess = policy.dim_theta + policy.dim_context + 1
+        self.min_ess = (
+            float(default_ess) if min_ess is None else check_positive(min_ess, "min_ess", True)
+        )
+
+    def _update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
+        old = self.policy
+        x, theta = batch.contexts, batch.thetas
+        log_resp = log_responsibilities(old, x, theta)
+        kappa = entropy_bound(log_resp, self.kappa) if self._x_max > 0 else 0.0
+        pb = DualProblem.build(log_resp, x, batch.rewards, batch.importance, self.epsilon, kappa)
+        sol = solve_dual(pb, self._x_max)
+        new, ess, starved, failed = old, effective_sample_sizes(sol.weights), None, not sol.ok
+        if not failed:
+            try:
+                new, ess, starved = refit_policy(old, x, theta, sol.weights, self.min_ess)
+            except ValueError:
+                new, failed = old, True
+        K = old.n_components
+        gating = new.gating_probs(x)
+        metrics: dict[str, Any] = {
+            "eta": sol.eta,
+            "x": sol.x,
+            "kl": sol.kl,
+            "cross_entropy": sol.cross_entropy,
+            "kappa": kappa,
+            "match_error": sol.match_error,
+            "tries": sol.tries,
+            "ess": ess,
+            "starved": np.zeros(K, dtype=bool) if starved is None or failed else starved,
+            "failed": bool(failed),
+            "gating_entropy": new.gating_entropy(x),
+            "gating_kl": new.gating_kl(old, x),
+            "active": int(np.sum(gating.mean(axis=0) >= ACTIVE_GATING)),
+        }
+        return new, metrics
+
+
+class CREPS(HiREPS):
+    """Contextual REPS (Kupcsik et al., AAAI 2013; Deisenroth et al., 2013) on a single Gaussian.
+
+    HiREPS without options: the same dual with the entropy term switched off (x fixed to 0), so the
+    sample weights are c_i e^{(A_i − m)/η}, followed by one weighted linear-Gaussian fit.
+
+    Parameters
+    ----------
+    policy : GaussianMixturePolicy
+        A single-component (K = 1) policy.
+    epsilon : float
+        ε > 0, bound on the KL of the sample reweighting.
+    max_samples, min_ess, nonfinite
+        As for :class:`HiREPS`.
+    """
+
+    _x_max = 0.0
+
+    def __init__(
+        self,
+        policy: GaussianMixturePolicy,
+        epsilon: float = 0.5,
+        *,
+        max_samples: int = 0,
+        min_ess: float | None = None,
+        nonfinite: str = "raise",
+    ) -> None:
+        if isinstance(policy, GaussianMixturePolicy) and policy.n_components != 1:
+            raise ValueError(
+                f"policy must have K = 1 component for CREPS, got {policy.n_components}"
+            )
+        super().__init__(
+            policy,
+            epsilon=epsilon,
+            kappa=1.0,
+            max_samples=max_samples,
+            min_ess=min_ess,
+            nonfinite=nonfinite,
+        )

@@ -1,0 +1,415 @@
+r"""The planar reaching task of the paper (SPEC §4.1, paper IV-A).
+
+A 3-link arm in a vertical plane (:class:`~ladips.tasks.arm.PlanarArm`) starts at rest with its base
+joint at the context angle x ~ U[−0.5, 0.5] rad and the other joints at 0. θ holds 5 DMP weights per
+joint (:class:`~ladips.tasks.dmp.DMP`, forcing weights w = 312.5 θ, start = start angles, goal = 0,
+phase decay α_s = 2, 1 s). After 50 of the 100 control steps the end effector should be at one of five
+via points (y = 2, x ∈ {−1, −0.5, 0, 0.5, 1}); at step 100 at the red point (0, 3):
+
+.. math::
+
+    r = -(d_{50}^2 + d_{100}^2),
+
+d_50 the distance to the closest via point, d_100 the distance to the red point. The arm tracks the
+desired joint trajectory with PD + feed-forward control simulated at 1 ms sub-steps
+(``tracking="dynamics"``), or ideally (``tracking="ideal"``: end effector of the desired trajectory).
+
+Several sub-policies can reach different via points; the diversity distance (paper IV-B,
+:func:`diversity_distance`) measures how many of the six reaching points some sub-policy reaches.
+
+A rollout whose simulation diverges (non-finite state or joint speed above ``max_velocity``) is flagged in
+``details["diverged"]``, its trajectory frozen at its last healthy state, and it gets
+:attr:`PlanarReaching.worst_reward` — a finite value below the reward of any healthy rollout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .._validation import check_array, check_positive, check_rng
+from ..policy import GaussianMixturePolicy
+from .arm import PlanarArm
+from .dmp import DMP
+
+__all__ = ["PlanarReaching", "diversity_distance"]
+
+VIA_POINTS = ((-1.0, 2.0), (-0.5, 2.0), (0.0, 2.0), (0.5, 2.0), (1.0, 2.0))
+FINAL_POINT = (0.0, 3.0)
+
+
+def diversity_distance(point_distance: np.ndarray, cap: float = 0.25) -> float:
+    """Diversity distance of SPEC §4.1 / paper IV-B from per-sub-policy average distances.
+
+    For each reaching point the smallest average distance over the sub-policies, capped at ``cap``,
+    summed over the points: 0 when every point is reliably reached by some sub-policy, ``cap`` times
+    the number of points (1.5 for the reaching task) when none is.
+
+    Parameters
+    ----------
+    point_distance : array, shape (K, P)
+        Average distance of sub-policy j's samples to point p at that point's time step.
+    cap : float
+
+    Returns
+    -------
+    float
+    """
+    point_distance = check_array(point_distance, "point_distance")
+    if point_distance.ndim != 2 or point_distance.shape[0] < 1:
+        raise ValueError(f"point_distance must have shape (K ≥ 1, P), got {point_distance.shape}")
+    if np.any(point_distance < 0):
+        raise ValueError("point_distance must be ≥ 0")
+    cap = check_positive(cap, "cap")
+    return float(np.minimum(point_distance.min(axis=0), cap).sum())
+
+
+def _freeze(traj: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Replace every step from the first bad one on by the step before it (step 0 if none).
+
+    traj (n, T, d), bad (n, T) bool.
+    """
+    T = traj.shape[1]
+    steps = np.arange(T)
+    first_bad = np.where(bad.any(axis=1), bad.argmax(axis=1), T)[:, None]
+    idx = np.where(steps < first_bad, steps, np.maximum(first_bad - 1, 0))
+    return np.take_along_axis(traj, idx[..., None], axis=1)
+
+
+class PlanarReaching:
+    """Planar reaching with a 3-link arm (SPEC §4.1), evaluated for whole batches.
+
+    Parameters
+    ----------
+    tracking : {"dynamics", "ideal"}
+        Simulated PD + feed-forward tracking (default) or ideal tracking of the desired trajectory.
+    via_points : array, shape (P, 2)
+        Reaching points for ``via_step`` (the closest one counts).
+    final_point : array, shape (2,)
+        The red point for the last step.
+    via_step : int
+        Control step of the via points (50).
+    lengths, masses : array, shape (3,)
+        Link lengths (m) and masses (kg).
+    gravity : float
+    n_basis : int
+        DMP basis functions per joint (θ has 3 n_basis entries).
+    alpha_s : float
+        DMP phase decay.
+    weight_scale : float
+        Forcing weights w = weight_scale θ.
+    n_steps : int
+        Control steps (100).
+    control_dt : float
+        Control step in s (0.01).
+    substeps : int
+        Physics sub-steps per control step (10: 1 ms).
+    gains : tuple of arrays, optional
+        PD gains (kp, kd), each (3,) or (3, 3); default :meth:`PlanarArm.default_gains`.
+    max_velocity : float
+        Joint speed (rad/s) above which a rollout counts as diverged.
+    context_range : tuple of float
+        Base start angle x ~ U[low, high].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> task = PlanarReaching()
+    >>> rng = np.random.default_rng(0)
+    >>> contexts = task.sample_contexts(4, rng)
+    >>> rewards, details = task.evaluate(contexts, np.zeros((4, 15)), return_details=True)
+    >>> rewards.shape, details["end_effector"].shape
+    ((4,), (4, 101, 2))
+    """
+
+    dim_context = 1
+
+    def __init__(
+        self,
+        *,
+        tracking: str = "dynamics",
+        via_points: Sequence[Sequence[float]] = VIA_POINTS,
+        final_point: Sequence[float] = FINAL_POINT,
+        via_step: int = 50,
+        lengths: Sequence[float] = (1.0, 1.0, 1.0),
+        masses: Sequence[float] = (1.0, 1.0, 1.0),
+        gravity: float = 9.81,
+        n_basis: int = 5,
+        alpha_s: float = 2.0,
+        weight_scale: float = 312.5,
+        n_steps: int = 100,
+        control_dt: float = 0.01,
+        substeps: int = 10,
+        gains: tuple[np.ndarray, np.ndarray] | None = None,
+        max_velocity: float = 100.0,
+        context_range: tuple[float, float] = (-0.5, 0.5),
+    ) -> None:
+        if tracking not in ("dynamics", "ideal"):
+            raise ValueError(f"tracking must be 'dynamics' or 'ideal', got {tracking!r}")
+        self.tracking = tracking
+        self.via_points = check_array(via_points, "via_points", (None, 2))
+        if self.via_points.shape[0] < 1:
+            raise ValueError("via_points must hold at least one point")
+        self.final_point = check_array(final_point, "final_point", (2,))
+        if int(n_steps) != n_steps or n_steps < 2:
+            raise ValueError(f"n_steps must be an integer ≥ 2, got {n_steps!r}")
+        self.n_steps = int(n_steps)
+        if int(via_step) != via_step or not 0 <= via_step <= self.n_steps:
+            raise ValueError(
+                f"via_step must be an integer in [0, {self.n_steps}], got {via_step!r}"
+            )
+        self.via_step = int(via_step)
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"substeps must be an integer ≥ 1, got {substeps!r}")
+        self.substeps = int(substeps)
+        self.control_dt = check_positive(control_dt, "control_dt")
+        self.weight_scale = check_positive(weight_scale, "weight_scale")
+        self.max_velocity = check_positive(max_velocity, "max_velocity")
+        low, high = (float(v) for v in context_range)
+        if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+            raise ValueError(f"context_range must be finite with low ≤ high, got {context_range!r}")
+        self.context_range = (low, high)
+        self.arm = PlanarArm(lengths, masses, gravity)
+        self.dmp = DMP(
+            3,
+            n_basis,
+            execution_time=self.n_steps * self.control_dt,
+            dt=self.control_dt,
+            alpha_s=alpha_s,
+        )
+        self.n_basis = self.dmp.n_basis
+        self.dim_theta = 3 * self.n_basis
+        if gains is None:
+            self.kp, self.kd = self.arm.default_gains()
+        else:
+            self.kp = self.arm._gain(gains[0], "gains[0]")
+            self.kd = self.arm._gain(gains[1], "gains[1]")
+
+    def __repr__(self) -> str:
+        return f"PlanarReaching(tracking={self.tracking!r}, dim_theta={self.dim_theta})"
+
+    # ------------------------------------------------------------------ reaching points
+
+    @property
+    def reaching_points(self) -> np.ndarray:
+        """The via points followed by the red point, shape (P + 1, 2)."""
+        return np.vstack([self.via_points, self.final_point])
+
+    @property
+    def reaching_steps(self) -> np.ndarray:
+        """Control step of each reaching point, shape (P + 1,)."""
+        return np.array([self.via_step] * self.via_points.shape[0] + [self.n_steps])
+
+    @property
+    def worst_reward(self) -> float:
+        """The reward of a diverged rollout: −((R + max‖v‖)² + (R + ‖p_red‖)²), R the arm's reach.
+
+        No healthy rollout can be farther from any point, so this is below every other reward
+        (−63.4 with the defaults).
+        """
+        reach = self.arm.reach
+        far_via = reach + np.linalg.norm(self.via_points, axis=1).max()
+        far_final = reach + np.linalg.norm(self.final_point)
+        return float(-(far_via**2 + far_final**2))
+
+    def to_mjcf(self, **kwargs: object) -> str:
+        """MJCF of the arm with the reaching points as markers (:meth:`PlanarArm.to_mjcf`)."""
+        kwargs.setdefault("timestep", self.control_dt / self.substeps)
+        return self.arm.to_mjcf(markers=self.reaching_points, **kwargs)
+
+    # ------------------------------------------------------------------ task interface
+
+    def sample_contexts(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Base start angles x ~ U[−0.5, 0.5] rad, shape (n, 1)."""
+        if int(n) != n or n < 0:
+            raise ValueError(f"n must be an integer ≥ 0, got {n!r}")
+        return check_rng(rng).uniform(*self.context_range, size=(int(n), 1))
+
+    def start_angles(self, contexts: np.ndarray) -> np.ndarray:
+        """Joint start angles (x, 0, 0), shape (n, 3)."""
+        start = np.zeros((contexts.shape[0], 3))
+        start[:, 0] = contexts[:, 0]
+        return start
+
+    def desired_trajectories(self, contexts: np.ndarray, thetas: np.ndarray):
+        """Desired joint trajectories of the DMPs (a :class:`~ladips.tasks.dmp.DMPTrajectory`)."""
+        contexts, thetas = self._check(contexts, thetas)
+        return self._desired(contexts, thetas)
+
+    def _desired(self, contexts: np.ndarray, thetas: np.ndarray):
+        weights = self.weight_scale * thetas.reshape(-1, 3, self.n_basis)
+        start = self.start_angles(contexts)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self.dmp.rollout(weights, start, np.zeros_like(start))
+
+    def _check(self, contexts: np.ndarray, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        contexts = check_array(contexts, "contexts", (None, self.dim_context))
+        thetas = check_array(thetas, "thetas", (contexts.shape[0], self.dim_theta))
+        return contexts, thetas
+
+    def evaluate(
+        self,
+        contexts: np.ndarray,
+        thetas: np.ndarray,
+        components: np.ndarray | None = None,
+        return_details: bool = False,
+    ) -> np.ndarray | tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Rewards of a batch of rollouts.
+
+        Parameters
+        ----------
+        contexts : array, shape (n, 1)
+        thetas : array, shape (n, dim_theta)
+        components : int array, shape (n,), optional
+            Ignored (the reaching task attaches no data to sub-policies).
+        return_details : bool
+
+        Returns
+        -------
+        rewards : array, shape (n,)
+        details : dict, only if ``return_details``
+            ``end_effector`` (n, T, 2) at every control step 0..n_steps; ``diverged`` (n,) bool;
+            ``joint_positions``, ``joint_velocities`` (n, T, 3) (simulated, or desired for ideal
+            tracking); ``desired_positions`` (n, T, 3); ``distance_via`` (n,) = d_50 and
+            ``distance_final`` (n,) = d_100.
+        """
+        contexts, thetas = self._check(contexts, thetas)
+        desired = self._desired(contexts, thetas)
+        q_des, qd_des, qdd_des = desired.positions, desired.velocities, desired.accelerations
+        ff = self.arm.inverse_dynamics(q_des, qd_des, qdd_des) if self.tracking == "dynamics" else 0
+        finite = [np.isfinite(a).all(axis=(1, 2)) for a in (q_des, qd_des, qdd_des)]
+        if self.tracking == "dynamics":
+            finite.append(np.isfinite(ff).all(axis=(1, 2)))
+        bad_rows = ~np.logical_and.reduce(finite)
+        if np.any(bad_rows):  # the DMP overflowed: nothing to track, the start pose is held
+            q_des, qd_des, qdd_des = q_des.copy(), qd_des.copy(), qdd_des.copy()
+            q_des[bad_rows] = self.start_angles(contexts)[bad_rows, None, :]
+            qd_des[bad_rows] = 0.0
+            qdd_des[bad_rows] = 0.0
+            if self.tracking == "dynamics":
+                ff = ff.copy()
+                ff[bad_rows] = self.arm.inverse_dynamics(
+                    q_des[bad_rows], qd_des[bad_rows], qdd_des[bad_rows]
+                )
+        if self.tracking == "dynamics":
+            result = self.arm.track(
+                q_des,
+                qd_des,
+                qdd_des,
+                ff,
+                kp=self.kp,
+                kd=self.kd,
+                control_dt=self.control_dt,
+                substeps=self.substeps,
+                max_velocity=self.max_velocity,
+            )
+            q, qd, diverged = result.positions, result.velocities, result.diverged | bad_rows
+        else:
+            too_fast = np.abs(qd_des).max(axis=2) > self.max_velocity
+            diverged = too_fast.any(axis=1) | bad_rows
+            q, qd = q_des, qd_des
+            if np.any(too_fast):
+                q, qd = _freeze(q_des, too_fast), _freeze(qd_des, too_fast)
+        end_effector = self.arm.forward_kinematics(q)
+        d_via = np.linalg.norm(
+            end_effector[:, self.via_step, None, :] - self.via_points, axis=2
+        ).min(axis=1)
+        d_final = np.linalg.norm(end_effector[:, -1] - self.final_point, axis=1)
+        rewards = np.where(diverged, self.worst_reward, -(d_via**2 + d_final**2))
+        if not return_details:
+            return rewards
+        details = {
+            "end_effector": end_effector,
+            "diverged": diverged,
+            "joint_positions": q,
+            "joint_velocities": qd,
+            "desired_positions": q_des,
+            "distance_via": d_via,
+            "distance_final": d_final,
+        }
+        return rewards, details
+
+    def point_distances(self, end_effector: np.ndarray) -> np.ndarray:
+        """Distance of each rollout to each reaching point at its step, shape (n, P + 1).
+
+        Parameters
+        ----------
+        end_effector : array, shape (n, T, 2)
+        """
+        end_effector = check_array(end_effector, "end_effector", (None, self.n_steps + 1, 2))
+        at_step = end_effector[:, self.reaching_steps, :]  # (n, P + 1, 2)
+        return np.linalg.norm(at_step - self.reaching_points, axis=2)
+
+    def initial_policy(self, K: int, rng: np.random.Generator) -> GaussianMixturePolicy:
+        """The documented default start: means ~ N(0, 1) per entry without context dependence,
+        covariance I, uniform gating."""
+        if int(K) != K or K < 1:
+            raise ValueError(f"K must be an integer ≥ 1, got {K!r}")
+        means = check_rng(rng).standard_normal((int(K), self.dim_theta))
+        return GaussianMixturePolicy.from_means(
+            means, np.eye(self.dim_theta), dim_context=self.dim_context
+        )
+
+    # ------------------------------------------------------------------ per-sub-policy evaluation
+
+    def _rollouts_per_component(
+        self, policy: GaussianMixturePolicy, rng: np.random.Generator, n_per_component: int
+    ) -> tuple[np.ndarray, dict[str, np.ndarray], int]:
+        """n_per_component rollouts of every sub-policy, contexts from p(x); sorted by component."""
+        if not isinstance(policy, GaussianMixturePolicy):
+            raise ValueError(f"policy must be a GaussianMixturePolicy, got {type(policy).__name__}")
+        if policy.dim_theta != self.dim_theta or policy.dim_context != self.dim_context:
+            raise ValueError(
+                f"policy must have dim_theta={self.dim_theta} and dim_context={self.dim_context}, "
+                f"got {policy.dim_theta} and {policy.dim_context}"
+            )
+        if int(n_per_component) != n_per_component or n_per_component < 1:
+            raise ValueError(f"n_per_component must be an integer ≥ 1, got {n_per_component!r}")
+        rng = check_rng(rng)
+        K, m = policy.n_components, int(n_per_component)
+        contexts = self.sample_contexts(K * m, rng)
+        components = np.repeat(np.arange(K), m)
+        thetas, _ = policy.sample(contexts, rng, components=components)
+        rewards, details = self.evaluate(contexts, thetas, return_details=True)
+        details["reward"] = rewards
+        return rewards, details, K
+
+    def evaluate_subpolicies(
+        self, policy: GaussianMixturePolicy, rng: np.random.Generator, n_per_component: int = 10
+    ) -> dict[str, np.ndarray | float]:
+        """Evaluate every sub-policy on its own (SPEC §4.1 metrics), with fresh contexts from p(x).
+
+        Parameters
+        ----------
+        policy : GaussianMixturePolicy
+        rng : numpy.random.Generator
+        n_per_component : int
+            Rollouts per sub-policy (10 in the paper).
+
+        Returns
+        -------
+        dict
+            ``reward`` (K,) average reward per sub-policy; ``point_distance`` (K, P + 1) average
+            distance to each reaching point at its step (via points at ``via_step``, then the red
+            point at the last step); ``diversity`` (float) :func:`diversity_distance` of it;
+            ``mean_trajectory`` (K, T, 2) mean end-effector path; ``diverged`` (K,) fraction of
+            diverged rollouts.
+        """
+        rewards, details, K = self._rollouts_per_component(policy, rng, n_per_component)
+        m = int(n_per_component)
+        dist = self.point_distances(details["end_effector"]).reshape(K, m, -1).mean(axis=1)
+        return {
+            "reward": rewards.reshape(K, m).mean(axis=1),
+            "point_distance": dist,
+            "diversity": diversity_distance(dist),
+            "mean_trajectory": details["end_effector"].reshape(K, m, -1, 2).mean(axis=1),
+            "diverged": details["diverged"].reshape(K, m).mean(axis=1),
+        }
+
+    def mean_trajectories(
+        self, policy: GaussianMixturePolicy, rng: np.random.Generator, n_per_component: int = 10
+    ) -> np.ndarray:
+        """Mean end-effector path of each sub-policy, shape (K, T, 2) (paper Fig. 2 left)."""
+        _, details, K = self._rollouts_per_component(policy, rng, n_per_component)
+        return details["end_effector"].reshape(K, int(n_per_component), -1, 2).mean(axis=1)
