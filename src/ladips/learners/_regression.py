@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
-from scipy.special import log_softmax
+
+from .._math import log_softmax
 
 __all__ = [
     "SCALE_FLOOR",
     "ridge_solve",
+    "standardise_columns",
+    "unstandardise",
     "weighted_linear_gaussian",
     "weighted_moments",
     "weighted_softmax_regression",
@@ -78,19 +81,19 @@ def ridge_solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
     return np.linalg.solve(reg, rhs[..., None])[..., 0]
 
 
-def _standardise_columns(
+def standardise_columns(
     features: np.ndarray, weights: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Standardise all columns but the first (the intercept) with weighted moments.
 
     Returns the standardised features and the mean and scale of columns 1:, so that a coefficient
-    vector β of the standardised features maps back to the raw ones by :func:`_unstandardise`.
+    vector β of the standardised features maps back to the raw ones by :func:`unstandardise`.
     """
     mean, scale = weighted_moments(features[:, 1:], weights)
     return np.concatenate([features[:, :1], (features[:, 1:] - mean) / scale], axis=1), mean, scale
 
 
-def _unstandardise(beta: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> np.ndarray:
+def unstandardise(beta: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """Coefficients (..., F) of standardised features -> coefficients of the raw features."""
     raw = np.empty_like(beta)
     raw[..., 1:] = beta[..., 1:] / scale
@@ -155,7 +158,7 @@ def weighted_softmax_regression(
     s = weights / weights.sum()
     n, F = features.shape
     K = targets.shape[1]
-    X, mean, scale = _standardise_columns(features, s)
+    X, mean, scale = standardise_columns(features, s)
     B = np.zeros((K, F))
     if init is not None:
         B[:, 1:] = init[:, 1:] * scale
@@ -181,7 +184,7 @@ def weighted_softmax_regression(
                 break
             t *= 0.5
         B, loss, P = B_new, loss_new, P_new
-    coef = _unstandardise(B, mean, scale)
+    coef = unstandardise(B, mean, scale)
     return coef - coef.mean(axis=0)
 
 
@@ -224,7 +227,7 @@ def weighted_linear_gaussian(
     mean = np.empty((K, dx))
     scale = np.empty((K, dx))
     for k in range(K):
-        X[k], mean[k], scale[k] = _standardise_columns(raw, w[k])
+        X[k], mean[k], scale[k] = standardise_columns(raw, w[k])
     WX = X * w[:, :, None]
     gram = np.swapaxes(WX, 1, 2) @ X  # (K, F, F)
     rhs = np.swapaxes(np.swapaxes(WX, 1, 2) @ outputs, 1, 2)  # (K, d, F)
@@ -234,6 +237,6 @@ def weighted_linear_gaussian(
     cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     trace = np.trace(cov, axis1=1, axis2=2)
     cov = cov + (cov_reg * trace / d)[:, None, None] * np.eye(d)
-    coef = _unstandardise(beta, mean[:, None, :], scale[:, None, :])  # (K, d, 1 + dx)
+    coef = unstandardise(beta, mean[:, None, :], scale[:, None, :])  # (K, d, 1 + dx)
     A = np.concatenate([coef[..., 1:], coef[..., :1]], axis=2)
     return A, cov

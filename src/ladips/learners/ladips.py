@@ -56,7 +56,7 @@ from .._validation import check_positive
 from ..policy import GaussianMixturePolicy, linear_features, quadratic_features
 from ..policy.features import triu_pairs
 from ..policy.mixture import expected_gaussian_kl, gaussian_log_density
-from ._regression import ridge_solve, weighted_moments
+from ._regression import ridge_solve, standardise_columns, unstandardise, weighted_moments
 from .base import Batch, Learner
 
 __all__ = [
@@ -366,11 +366,8 @@ def fit_gating_models(
     -------
     rho_bar : array, shape (K, dφ)
     """
-    phi = quadratic_features(contexts)
-    mu = phi[:, 1:].mean(axis=0)
-    sd = phi[:, 1:].std(axis=0)
-    sd = np.where(sd > 0, sd, 1.0)
-    phis = np.concatenate([phi[:, :1], (phi[:, 1:] - mu) / sd], axis=1)
+    n = contexts.shape[0]
+    phis, mean, scale = standardise_columns(quadratic_features(contexts), np.full(n, 1.0 / n))
     sr = rewards.std()
     rs = (rewards - rewards.mean()) / (sr if sr > 0 else 1.0)
     logw = log_density - log_density.max(axis=0) + np.log(importance)[:, None]
@@ -378,9 +375,7 @@ def fit_gating_models(
     w /= w.sum(axis=0)
     gram = np.einsum("nk,nf,ng->kfg", w, phis, phis)
     beta = ridge_solve(gram, (w * rs[:, None]).T @ phis, ridge)
-    rho_bar = np.empty_like(beta)
-    rho_bar[:, 1:] = beta[:, 1:] / sd
-    rho_bar[:, 0] = beta[:, 0] - rho_bar[:, 1:] @ mu
+    rho_bar = unstandardise(beta, mean, scale)
     return rho_bar - rho_bar.mean(axis=0)
 
 
