@@ -64,8 +64,8 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
-from scipy.special import logsumexp
 
+from .._math import logsumexp
 from .._validation import check_positive
 from ..policy import GaussianMixturePolicy, quadratic_features
 from ._regression import weighted_linear_gaussian, weighted_moments, weighted_softmax_regression
