@@ -1,0 +1,8 @@
+"""``python -m ladips`` — the same as the ``ladips`` command."""
+
+import sys
+
+from .cli.main import main
+
+if __name__ == "__main__":
+    sys.exit(main())

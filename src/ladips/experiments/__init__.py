@@ -1,0 +1,45 @@
+"""The experiment runner: configurations, trials, executors, result files, figures, reproduction.
+
+A run is one :class:`ExperimentConfig` (task, algorithm, budget, seed) executed trial by trial
+(:func:`run_trial` in memory, :func:`run_experiment` into a folder with checkpoints and status files,
+on a :class:`SequentialExecutor` or a :class:`LocalProcessExecutor`), read back with :func:`load_run`
+and drawn with :func:`plot_runs`. :func:`reproduce` runs the paper's configurations (SPEC §5).
+"""
+
+from .config import ALGORITHMS, TASKS, ConfigError, ExperimentConfig, parse_alpha
+from .executor import Executor, LocalProcessExecutor, SequentialExecutor, make_executor
+from .plots import plot_runs
+from .reproduce import paper_configs, reproduce, results_table
+from .results import ResultFileError, RunResults, load_run, load_trial
+from .runner import ExperimentOutcome, execute_trial, run_experiment, run_experiments
+from .stats import bootstrap_mean
+from .trial import TrialResult, TrialState, run_trial, trial_seeds
+
+__all__ = [
+    "ALGORITHMS",
+    "TASKS",
+    "ConfigError",
+    "Executor",
+    "ExperimentConfig",
+    "ExperimentOutcome",
+    "LocalProcessExecutor",
+    "ResultFileError",
+    "RunResults",
+    "SequentialExecutor",
+    "TrialResult",
+    "TrialState",
+    "bootstrap_mean",
+    "execute_trial",
+    "load_run",
+    "load_trial",
+    "make_executor",
+    "paper_configs",
+    "parse_alpha",
+    "plot_runs",
+    "reproduce",
+    "results_table",
+    "run_experiment",
+    "run_experiments",
+    "run_trial",
+    "trial_seeds",
+]

@@ -1,0 +1,187 @@
+"""Figures of one or several runs (matplotlib, Agg canvas, PNG and SVG, atomic writes).
+
+* :func:`plot_trajectories` — paper Fig. 2 left: the arm at its start pose, the reaching points and
+  the mean end-effector path of every active sub-policy of one trial's final policy (one panel per run);
+* :func:`plot_curve` — a learning curve per run, the mean over trials with a 95% bootstrap band
+  (rliable style), several runs overlaid with a legend. Rewards that are all negative (reaching: down
+  to −1e-5) are shown as −reward on a log axis; other curves on a linear (or symlog) axis;
+* :func:`plot_runs` — every figure of a list of runs into a folder.
+
+Only the object-oriented API is used (``matplotlib.figure.Figure``), so no global backend or pyplot
+state is touched.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._io import atomic_write_bytes
+from .results import RunResults
+from .stats import bootstrap_mean
+
+__all__ = ["CURVES", "plot_curve", "plot_runs", "plot_trajectories", "save_figure"]
+
+CURVES = {
+    "best_reward": ("best sub-policy reward", "log-negative"),
+    "diversity": ("diversity distance", "linear"),
+    "mean_reward": ("mean reward of the learning rollouts", "log-negative"),
+    "active": ("active sub-policies (mean gating ≥ 0.01)", "linear"),
+}
+"""Curve key -> (axis label, scale) of :func:`plot_runs`."""
+
+
+def _figure(width: float = 6.0, height: float = 4.0) -> Any:
+    """A matplotlib Figure (object-oriented API, Agg canvas)."""
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise ImportError("figures need matplotlib: pip install 'ladips[plot]'") from None
+
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+def save_figure(
+    fig: object, stem: str | os.PathLike, formats: Sequence[str] = ("png", "svg")
+) -> list[Path]:
+    """Save ``fig`` as ``stem.png`` and ``stem.svg`` (atomically); return the paths."""
+    paths = []
+    for fmt in formats:
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, dpi=150, metadata={"Date": None} if fmt == "svg" else None)
+        path = Path(f"{stem}.{fmt}")
+        atomic_write_bytes(path, buf.getvalue())
+        paths.append(path)
+    return paths
+
+
+def plot_curve(
+    runs: Sequence[RunResults],
+    key: str,
+    ax: object,
+    *,
+    ylabel: str | None = None,
+    scale: str = "linear",
+    rng: np.random.Generator | None = None,
+) -> bool:
+    """Draw curve ``key`` of every run on ``ax``: mean over trials and 95% bootstrap band.
+
+    Parameters
+    ----------
+    runs : sequence of RunResults
+    key : str
+        Per-iteration scalar metric (e.g. ``best_reward``, ``diversity``).
+    ax : matplotlib Axes
+    scale : {"linear", "log-negative", "symlog"}
+        ``log-negative`` plots −value on a log axis if every value is negative, else falls back to
+        symlog.
+    rng : numpy.random.Generator, optional
+        For the bootstrap; default a fixed seed, so figures are reproducible.
+
+    Returns
+    -------
+    drawn : bool
+        False if no run has finite values of ``key``.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    series = [(run, run.stack(key).astype(float)) for run in runs if run.has(key)]
+    series = [(run, v) for run, v in series if v.ndim == 2 and np.isfinite(v).any()]
+    if not series:
+        return False
+    negate = scale == "log-negative" and all(np.nanmax(v) < 0 for _, v in series)
+    for k, (run, values) in enumerate(series):
+        mean, low, high = bootstrap_mean(-values if negate else values, rng)
+        x = np.arange(1, values.shape[1] + 1)
+        color = f"C{k % 10}"
+        ax.plot(x, mean, color=color, label=f"{run.label} ({values.shape[0]} trials)")
+        ax.fill_between(x, low, high, color=color, alpha=0.25, linewidth=0)
+    label = ylabel or key
+    if negate:
+        ax.set_yscale("log")
+        label = f"−({label})"
+    elif scale in ("log-negative", "symlog"):
+        finite = np.concatenate([np.abs(v[np.isfinite(v)]) for _, v in series])
+        positive = finite[finite > 0]
+        ax.set_yscale("symlog", linthresh=float(positive.min()) if positive.size else 1.0)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(label)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    return True
+
+
+def plot_trajectories(runs: Sequence[RunResults], ax_row: Sequence[object], trial: int = 0) -> bool:
+    """Paper Fig. 2 left, one panel per run: arm at its start pose, reaching points (via points
+    black, final point red, circles of 0.1 m), mean end-effector path of each active sub-policy of
+    the final policy of the ``trial``-th finished trial (one colour per sub-policy, same axes in every
+    panel).
+
+    Returns False (and draws nothing) if the runs did not store trajectories.
+    """
+    if not all(run.has("trajectories") for run in runs):
+        return False
+    from matplotlib.patches import Circle
+
+    extent = []
+    for ax, run in zip(ax_row, runs, strict=True):
+        k = min(trial, len(run.arrays) - 1)
+        arrays = run.arrays[k]
+        if "scene_arm" in arrays:
+            arm = arrays["scene_arm"]
+            ax.plot(arm[:, 0], arm[:, 1], "-o", color="0.6", lw=4, ms=5, zorder=1)
+            extent.append(arm)
+        active = np.flatnonzero(arrays["final_active"])
+        for j in active:
+            path = arrays["trajectories"][j]
+            ax.plot(path[:, 0], path[:, 1], color=f"C{j % 10}", lw=1.5, zorder=2)
+            extent.append(path)
+        points = arrays.get("scene_points")
+        if points is not None:
+            extent.append(points)
+            for p, point in enumerate(points):
+                color = "red" if p == len(points) - 1 else "black"
+                ax.plot(*point, "o", color=color, ms=6, zorder=3)
+                ax.add_patch(Circle(point, 0.1, fill=False, color=color, lw=0.8, ls="--"))
+        ax.set_title(
+            f"{run.label}\ntrial {run.trials[k]}: {active.size} active sub-policies",
+            fontsize="medium",
+        )
+        ax.set_xlabel("x [m]")
+        ax.grid(True, alpha=0.3)
+    ax_row[0].set_ylabel("y [m]")
+    low, high = (
+        np.min([e.min(axis=0) for e in extent], 0),
+        np.max([e.max(axis=0) for e in extent], 0),
+    )
+    pad = 0.1
+    for ax in ax_row:
+        ax.set_xlim(low[0] - pad, high[0] + pad)
+        ax.set_ylim(low[1] - pad, high[1] + pad)
+        ax.set_aspect("equal")
+    return True
+
+
+def plot_runs(runs: Sequence[RunResults], out: str | os.PathLike, *, trial: int = 0) -> list[Path]:
+    """Write every figure of ``runs`` into folder ``out``; return the written paths.
+
+    Figures: ``trajectories`` (if the task stores them) and one per curve of :data:`CURVES` that the
+    runs have (``best_reward``, ``diversity``, ``mean_reward``, ``active``), each as PNG and SVG.
+    """
+    if not runs:
+        raise ValueError("runs: nothing to plot")
+    out = Path(out)
+    written: list[Path] = []
+    fig = _figure(3.5 * len(runs), 4.5)
+    axes = fig.subplots(1, len(runs), squeeze=False)[0]
+    if plot_trajectories(runs, axes, trial=trial):
+        written += save_figure(fig, out / "trajectories")
+    for key, (label, scale) in CURVES.items():
+        fig = _figure()
+        if plot_curve(runs, key, fig.add_subplot(), ylabel=label, scale=scale):
+            written += save_figure(fig, out / key)
+    return written

@@ -1,0 +1,250 @@
+"""Result files of a run and how to read them back.
+
+Layout of a run folder (``ladips run ... --out DIR``)::
+
+    DIR/run.json               the configuration, its trial hash, the ladips version
+    DIR/trial_000/result.npz   per-iteration metrics (first axis = iteration) and the final policy
+    DIR/trial_000/result.json  configuration, trial index, seed entropy and spawn key, package versions,
+                               git revision (null outside a git checkout), wall time per iteration
+    DIR/trial_000/status.json  running / completed / failed / interrupted, with a heartbeat
+    DIR/trial_000/checkpoint.pkl  while the trial is unfinished (see ``checkpoint``)
+    DIR/figures/               ``ladips plot DIR``
+
+Every file is written atomically (:mod:`ladips._io`). The ``.npz`` is byte-for-byte reproducible: its
+zip entries carry a fixed timestamp, so the same trial gives the same file on any machine; the wall
+times, which differ between runs, live in the JSON file.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import platform
+import subprocess
+import zipfile
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._io import atomic_write_bytes, atomic_write_json
+from .config import ExperimentConfig
+from .trial import TrialResult, trial_seeds
+
+__all__ = [
+    "ResultFileError",
+    "RunResults",
+    "git_revision",
+    "load_run",
+    "load_trial",
+    "npz_bytes",
+    "package_versions",
+    "read_json",
+    "trial_folder",
+    "write_run_info",
+    "write_trial_result",
+]
+
+RESULT_NPZ = "result.npz"
+RESULT_JSON = "result.json"
+RUN_JSON = "run.json"
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+class ResultFileError(ValueError):
+    """A result, status or checkpoint file is missing, truncated or corrupt (names the file)."""
+
+
+def trial_folder(run_folder: str | os.PathLike, index: int) -> Path:
+    """``run_folder/trial_<index:03d>``."""
+    return Path(run_folder) / f"trial_{int(index):03d}"
+
+
+def package_versions() -> dict[str, str | None]:
+    """Versions of python, ladips, numpy, scipy and numba (None if not installed)."""
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for name in ("ladips", "numpy", "scipy", "numba"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+_GIT_REVISION: list[str | None] = []
+
+
+def git_revision() -> str | None:
+    """The git commit of the ladips source tree (suffix ``-dirty`` with local changes), or None."""
+    if not _GIT_REVISION:
+        here = Path(__file__).resolve().parent
+        try:
+            rev = subprocess.run(
+                ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+            )
+            if rev.returncode != 0:
+                raise OSError(rev.stderr)
+            status = subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=here,
+                capture_output=True,
+                text=True,
+                timeout=5,
+            )
+            dirty = "-dirty" if status.returncode == 0 and status.stdout.strip() else ""
+            _GIT_REVISION.append(rev.stdout.strip() + dirty)
+        except (OSError, subprocess.SubprocessError):
+            _GIT_REVISION.append(None)
+    return _GIT_REVISION[0]
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """The bytes of an uncompressed ``.npz`` of ``arrays`` with fixed zip timestamps (reproducible).
+
+    ``numpy.load`` reads it like any ``.npz``; object arrays are refused.
+    """
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key in sorted(arrays):
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arrays[key]), allow_pickle=False)
+    return buf.getvalue()
+
+
+def read_json(path: str | os.PathLike) -> dict[str, Any]:
+    """Parse a JSON file; a missing, truncated or corrupt file raises :class:`ResultFileError`."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ResultFileError(f"{path}: file not found") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ResultFileError(f"{path}: not a valid JSON file ({err})") from None
+    if not isinstance(data, dict):
+        raise ResultFileError(f"{path}: expected a JSON object")
+    return data
+
+
+def write_run_info(run_folder: str | os.PathLike, config: ExperimentConfig) -> None:
+    """Write ``run.json`` (configuration, trial hash, ladips version)."""
+    atomic_write_json(
+        Path(run_folder) / RUN_JSON,
+        {
+            "config": config.to_dict(),
+            "trial_hash": config.trial_hash(),
+            "versions": package_versions(),
+        },
+    )
+
+
+def write_trial_result(result: TrialResult, folder: str | os.PathLike) -> None:
+    """Write ``result.npz`` and ``result.json`` of a finished trial into ``folder`` (atomically;
+    the JSON last, so that its presence means the trial's files are complete)."""
+    folder = Path(folder)
+    seq = trial_seeds(result.config.seed, result.index)["contexts"]
+    meta = {
+        "config": result.config.to_dict(),
+        "trial_hash": result.config.trial_hash(),
+        "trial": result.index,
+        "seed": {"entropy": seq.entropy, "spawn_key": [result.index]},
+        "versions": package_versions(),
+        "git_revision": git_revision(),
+        "wall_time": [float(t) for t in result.wall_time],
+        "arrays": sorted(result.arrays),
+    }
+    atomic_write_bytes(folder / RESULT_NPZ, npz_bytes(result.arrays))
+    atomic_write_json(folder / RESULT_JSON, meta)
+
+
+def load_trial(folder: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The arrays and the metadata of one finished trial folder.
+
+    Raises
+    ------
+    ResultFileError
+        If a file is missing, truncated or corrupt.
+    """
+    folder = Path(folder)
+    meta = read_json(folder / RESULT_JSON)
+    path = folder / RESULT_NPZ
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except FileNotFoundError:
+        raise ResultFileError(f"{path}: file not found") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        raise ResultFileError(f"{path}: truncated or corrupt ({err})") from None
+    missing = set(meta.get("arrays", [])) - set(arrays)
+    if missing:
+        raise ResultFileError(f"{path}: arrays {sorted(missing)} are missing")
+    return arrays, meta
+
+
+@dataclass
+class RunResults:
+    """The finished trials of one run folder.
+
+    Attributes
+    ----------
+    folder : Path
+    config : ExperimentConfig
+    trials : list of int
+        Indices of the finished trials, ascending.
+    arrays : list of dict
+        Each finished trial's arrays (same order as ``trials``).
+    meta : list of dict
+        Each finished trial's metadata.
+    """
+
+    folder: Path
+    config: ExperimentConfig
+    trials: list[int]
+    arrays: list[dict[str, np.ndarray]]
+    meta: list[dict[str, Any]]
+
+    @property
+    def label(self) -> str:
+        """Legend name of the run."""
+        return self.config.display_label
+
+    def has(self, key: str) -> bool:
+        """Whether every finished trial has array ``key``."""
+        return bool(self.arrays) and all(key in a for a in self.arrays)
+
+    def stack(self, key: str) -> np.ndarray:
+        """Array ``key`` of every finished trial, stacked: shape (n_trials, ...)."""
+        if not self.has(key):
+            raise KeyError(f"{self.folder}: not every trial has {key!r}")
+        return np.stack([a[key] for a in self.arrays])
+
+
+def load_run(folder: str | os.PathLike, *, require: bool = True) -> RunResults:
+    """Read a run folder: its configuration and every finished trial.
+
+    Parameters
+    ----------
+    folder : path
+    require : bool
+        Raise :class:`ResultFileError` if no trial is finished.
+    """
+    folder = Path(folder)
+    info = read_json(folder / RUN_JSON)
+    try:
+        config = ExperimentConfig.from_dict(info["config"])
+    except (KeyError, ValueError, TypeError) as err:
+        raise ResultFileError(f"{folder / RUN_JSON}: invalid configuration ({err})") from None
+    trials, arrays, metas = [], [], []
+    for index in range(config.trials):
+        sub = trial_folder(folder, index)
+        if (sub / RESULT_JSON).exists():
+            a, m = load_trial(sub)
+            trials.append(index)
+            arrays.append(a)
+            metas.append(m)
+    if require and not trials:
+        raise ResultFileError(f"{folder}: no finished trial")
+    return RunResults(folder, config, trials, arrays, metas)

@@ -1,0 +1,160 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from ladips.cli import main
+
+TINY = [
+    "--iterations",
+    "2",
+    "--samples",
+    "50",
+    "--trials",
+    "2",
+    "--components",
+    "3",
+    "--eval-samples",
+    "3",
+    "--workers",
+    "1",
+    "--no-progress",
+]
+
+
+def test_run_writes_its_files_and_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert (
+        main(["run", "reaching", "--algo", "ladips", "--alpha", "ln2", *TINY, "--out", str(out)])
+        == 0
+    )
+    stdout = capsys.readouterr().out
+    assert "2/2 trials completed" in stdout
+    for index in (0, 1):
+        meta = json.loads((out / f"trial_{index:03d}" / "result.json").read_text())
+        assert meta["config"]["params"]["alpha"] == pytest.approx(0.6931471805599453)
+    for stem in ("trajectories", "best_reward", "diversity"):
+        assert (out / "figures" / f"{stem}.png").exists()
+        assert (out / "figures" / f"{stem}.svg").exists()
+    # the same command again resumes: nothing to do, same files
+    before = (out / "trial_000" / "result.npz").read_bytes()
+    assert main(["run", "reaching", "--alpha", "ln2", *TINY, "--out", str(out), "--no-plot"]) == 0
+    assert (out / "trial_000" / "result.npz").read_bytes() == before
+    # plotting two folders overlays them
+    assert (
+        main(
+            [
+                "run",
+                "reaching",
+                "--algo",
+                "hireps",
+                *TINY,
+                "--out",
+                str(tmp_path / "h"),
+                "--no-plot",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["plot", str(out), str(tmp_path / "h"), "--out", str(tmp_path / "both")]) == 0
+    assert (tmp_path / "both" / "best_reward.svg").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["run", "reachin"], "invalid choice: 'reachin'"),
+        (["run", "reaching", "--iterations", "x"], "expected an integer"),
+        (["run", "reaching", "--alpha", "ln11"], "alpha must be ≤ ln K"),
+        (["run", "reaching", "--alpha", "lnx"], "alpha: cannot parse"),
+        (["run", "reaching", "--algo", "hireps", "--xi", "1"], "--xi does not apply"),
+        (["run", "reaching", "--samples", "1"], "samples must be ≥ 2"),
+        (["run", "reaching", "--epsilon", "-1"], "epsilon must be in"),
+        (["run", "quadratic", "--tracking", "ideal"], "--tracking applies to the reaching task"),
+        (["run", "reaching", "--algo", "more", "-K", "3"], "components must be 1"),
+        (["run", "reaching", "--bogus"], "unrecognized arguments: --bogus"),
+        (["frobnicate"], "invalid choice"),
+        (["plot", "/nonexistent/run"], "is not a run folder"),
+        (["reproduce", "reaching", "--trials", "0"], "trials must be ≥ 1"),
+    ],
+)
+def test_argument_errors_exit_2_with_one_line(argv, match, capsys):
+    with pytest.raises(SystemExit) as exc:
+        raise SystemExit(main(argv))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert match in err and "Traceback" not in err
+
+
+def test_a_folder_of_another_configuration_is_refused(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    assert main(["run", "quadratic", *TINY, "--out", out, "--no-plot"]) == 0
+    assert main(["run", "quadratic", *TINY, "--seed", "3", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "another configuration" in err and "--restart" in err and err.count("\n") == 1
+    assert (
+        main(["run", "quadratic", *TINY, "--seed", "3", "--out", out, "--restart", "--no-plot"])
+        == 0
+    )
+
+
+@pytest.mark.parametrize("command", [[], ["run"], ["plot"], ["reproduce"]])
+def test_help_of_every_command(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([*command, "--help"])
+    assert exc.value.code == 0
+    assert "usage: ladips" in capsys.readouterr().out
+
+
+def test_reproduce_end_to_end_with_tiny_numbers(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert (
+        main(
+            [
+                "reproduce",
+                "reaching",
+                "--trials",
+                "2",
+                "--iterations",
+                "2",
+                "--samples",
+                "50",
+                "--workers",
+                "1",
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    stdout = capsys.readouterr().out
+    assert "| HiREPS |" in stdout
+    table = (out / "results.md").read_text()
+    assert "ladips reproduce reaching --trials 2" in table
+    assert table.count("| LaDiPS") == 2
+    for stem in ("trajectories", "best_reward", "diversity"):
+        assert (out / "figures" / f"{stem}.png").exists()
+    assert sorted(p.name for p in out.iterdir()) == [
+        "figures",
+        "hireps",
+        "ladips_ln1",
+        "ladips_ln9.9",
+        "results.md",
+    ]
+
+
+def test_python_dash_m_and_version():
+    done = subprocess.run(
+        [sys.executable, "-m", "ladips", "--version"], capture_output=True, text=True, check=True
+    )
+    assert done.stdout.startswith("ladips ")
+    bad = subprocess.run(
+        [sys.executable, "-m", "ladips", "run", "reaching", "--alpha", "ln99"],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and not bad.stdout

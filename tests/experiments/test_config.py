@@ -1,0 +1,146 @@
+import math
+import pickle
+
+import pytest
+
+from ladips.experiments import ConfigError, ExperimentConfig, parse_alpha
+
+
+def test_defaults_are_the_papers_reaching_setting():
+    config = ExperimentConfig()
+    assert (config.task, config.algorithm) == ("reaching", "ladips")
+    assert (config.components, config.iterations, config.samples, config.trials) == (
+        10,
+        100,
+        500,
+        20,
+    )
+    assert dict(config.params) == {
+        "xi": 1.0,
+        "epsilon": 0.5,
+        "h": 2.0,
+        "alpha": 0.0,
+        "responsibility_power": 1.0,
+    }
+    assert config.task_options["tracking"] == "dynamics"
+    assert config.max_samples == 0
+
+
+def test_table_tennis_defaults_and_flat_algorithms():
+    tt = ExperimentConfig(task="table-tennis")
+    assert (tt.components, tt.samples, tt.max_samples, tt.trials) == (8, 50, 1000, 10)
+    assert tt.params["alpha"] == pytest.approx(math.log(3.0))
+    assert tt.params["epsilon"] == 0.01
+    assert ExperimentConfig(algorithm="more").components == 1
+    assert dict(ExperimentConfig(algorithm="hireps").params) == {"epsilon": 0.5, "kappa": 0.98}
+    with pytest.raises(ConfigError, match="components must be 1"):
+        ExperimentConfig(algorithm="creps", components=10)
+
+
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [
+        ("ln9.9", math.log(9.9)),
+        ("ln 9.9", math.log(9.9)),
+        ("ln(9.9)", math.log(9.9)),
+        ("log( 3 )", math.log(3)),
+        ("LN1", 0.0),
+        ("0.5", 0.5),
+        (1, 1.0),
+        (0.25, 0.25),
+    ],
+)
+def test_parse_alpha(text, value):
+    assert parse_alpha(text) == pytest.approx(value)
+
+
+@pytest.mark.parametrize(
+    "text", ["ln", "ln(-1)", "ln0", "exp(1)", "__import__('os')", "ln(2))", True]
+)
+def test_parse_alpha_refuses(text):
+    with pytest.raises(ConfigError, match="alpha"):
+        parse_alpha(text)
+
+
+def test_typos_get_a_suggestion():
+    with pytest.raises(ConfigError, match=r"'alhpa'.*did you mean 'alpha'"):
+        ExperimentConfig(params={"alhpa": 1.0})
+    with pytest.raises(ConfigError, match=r"did you mean 'tracking'"):
+        ExperimentConfig(task_options={"trackng": "ideal"})
+    with pytest.raises(ConfigError, match=r"did you mean 'reaching'"):
+        ExperimentConfig(task="reachin")
+    with pytest.raises(ConfigError, match=r"did you mean 'iterations'"):
+        ExperimentConfig.from_dict({"iteratons": 3})
+    with pytest.raises(ConfigError, match=r"hireps has no hyper-parameter 'xi'"):
+        ExperimentConfig(algorithm="hireps", params={"xi": 1.0})
+
+
+def test_alpha_above_ln_k_is_refused():
+    assert ExperimentConfig(params={"alpha": "ln10"}).params["alpha"] == pytest.approx(math.log(10))
+    with pytest.raises(ConfigError, match=r"alpha must be ≤ ln K"):
+        ExperimentConfig(params={"alpha": "ln11"})
+    with pytest.raises(ConfigError, match=r"alpha must be ≤ ln K"):
+        ExperimentConfig(components=2, params={"alpha": "ln9.9"})
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"components": "10"}, "components must be an integer"),
+        ({"components": True}, "components must be an integer"),
+        ({"iterations": 2.5}, "iterations must be an integer"),
+        ({"samples": 1}, "samples must be ≥ 2"),
+        ({"trials": 0}, "trials must be ≥ 1"),
+        ({"seed": -1}, "seed must be ≥ 0"),
+        ({"params": {"xi": 0.0}}, r"xi must be in \(0"),
+        ({"params": {"epsilon": "big"}}, "epsilon must be a number"),
+        ({"params": {"h": float("nan")}}, "h must be finite"),
+        ({"algorithm": "hireps", "params": {"kappa": 1.5}}, r"kappa must be in \(0, 1"),
+        ({"task_options": {"tracking": "perfect"}}, "tracking: unknown value 'perfect'"),
+        ({"max_samples": 100}, "max_samples must be 0"),
+        ({"params": [1]}, "params must be a mapping"),
+        ({"label": 3}, "label must be a string"),
+    ],
+)
+def test_bad_values_are_refused_with_the_field_named(changes, message):
+    with pytest.raises(ConfigError, match=message):
+        ExperimentConfig(**changes)
+
+
+def test_integral_floats_are_accepted_as_integers():
+    assert ExperimentConfig(iterations=3.0).iterations == 3
+
+
+def test_json_round_trip_pickle_and_replace():
+    config = ExperimentConfig(algorithm="ladips", params={"alpha": "ln9.9"}, trials=3, label="x")
+    again = ExperimentConfig.from_json(config.to_json())
+    assert again == config
+    assert pickle.loads(pickle.dumps(config)) == config
+    assert config.replace(trials=5).trials == 5
+    with pytest.raises(ConfigError, match="did you mean 'trials'"):
+        config.replace(trails=5)
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        ExperimentConfig.from_json("{")
+    with pytest.raises(ConfigError, match="format"):
+        ExperimentConfig.from_dict({"format": "other/9"})
+
+
+def test_trial_hash_is_stable_and_ignores_what_does_not_change_a_trial():
+    a = ExperimentConfig(params={"alpha": "ln9.9"})
+    assert a.trial_hash() == ExperimentConfig(params={"alpha": math.log(9.9)}).trial_hash()
+    assert a.trial_hash() == a.replace(trials=40, workers=2, label="other").trial_hash()
+    assert a.trial_hash() != a.replace(seed=1).trial_hash()
+    assert a.trial_hash() != a.replace(params={"alpha": 0.0}).trial_hash()
+    assert len(a.trial_hash()) == 16 and a.trial_hash() == a.trial_hash()
+
+
+def test_display_label():
+    assert ExperimentConfig(params={"alpha": "ln9.9"}).display_label == "LaDiPS α=ln 9.9"
+    assert ExperimentConfig(algorithm="hireps").display_label == "HiREPS"
+    assert ExperimentConfig(label="mine").display_label == "mine"
+
+
+def test_nonfinite_policy_is_validated():
+    assert ExperimentConfig(nonfinite="drop").nonfinite == "drop"
+    with pytest.raises(ConfigError, match="did you mean 'drop'"):
+        ExperimentConfig(nonfinite="dorp")

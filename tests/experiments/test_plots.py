@@ -1,0 +1,50 @@
+import numpy as np
+import pytest
+
+from ladips._io import TMP_SUFFIX
+from ladips.experiments import load_run, plot_runs, run_experiment
+from ladips.experiments.plots import plot_curve
+
+
+@pytest.fixture
+def reaching_runs(reaching_config, tmp_path):
+    runs = []
+    for name, alpha in (("a", 0.0), ("b", "ln2")):
+        config = reaching_config.replace(params={"alpha": alpha})
+        run_experiment(config, tmp_path / name, progress=False)
+        runs.append(load_run(tmp_path / name))
+    return runs
+
+
+def test_all_figures_of_overlaid_runs_are_written(reaching_runs, tmp_path):
+    paths = plot_runs(reaching_runs, tmp_path / "figures")
+    names = {p.name for p in paths}
+    for stem in ("trajectories", "best_reward", "diversity", "mean_reward", "active"):
+        assert {f"{stem}.png", f"{stem}.svg"} <= names
+    for path in paths:
+        assert path.stat().st_size > 1000
+        assert path.read_bytes()[:4] == b"\x89PNG" or b"<svg" in path.read_bytes()[:500]
+    assert not list((tmp_path / "figures").glob(f"*{TMP_SUFFIX}"))
+
+
+def test_negative_rewards_on_a_log_axis_with_legend(reaching_runs):
+    from matplotlib.figure import Figure
+
+    ax = Figure().add_subplot()
+    assert plot_curve(reaching_runs, "best_reward", ax, ylabel="r", scale="log-negative")
+    assert ax.get_yscale() == "log" and ax.get_ylabel() == "−(r)"
+    assert len(ax.get_legend().get_texts()) == 2
+    line = ax.get_lines()[0]
+    expected = -reaching_runs[0].stack("best_reward").mean(axis=0)
+    np.testing.assert_allclose(line.get_ydata(), expected)
+    ax = Figure().add_subplot()
+    assert not plot_curve(reaching_runs, "no_such_metric", ax)
+
+
+def test_toy_runs_without_trajectories_skip_that_figure(toy_config, tmp_path):
+    run_experiment(toy_config, tmp_path / "run", progress=False)
+    names = {p.name for p in plot_runs([load_run(tmp_path / "run")], tmp_path / "fig")}
+    assert "trajectories.png" not in names and "diversity.png" not in names
+    assert "best_reward.png" in names
+    with pytest.raises(ValueError, match="nothing to plot"):
+        plot_runs([], tmp_path)

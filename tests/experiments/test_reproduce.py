@@ -1,0 +1,63 @@
+import math
+
+import pytest
+
+from ladips.experiments import paper_configs, reproduce
+
+
+def test_the_papers_reaching_configurations():
+    configs = dict(paper_configs("reaching"))
+    assert list(configs) == ["hireps", "ladips_ln1", "ladips_ln9.9"]
+    hireps, ln1, ln99 = configs.values()
+    assert dict(hireps.params) == {"epsilon": 0.5, "kappa": 0.98}
+    assert ln1.params["alpha"] == 0.0
+    assert ln99.params["alpha"] == pytest.approx(math.log(9.9))
+    for config in configs.values():
+        assert (config.components, config.trials, config.iterations, config.samples) == (
+            10,
+            20,
+            100,
+            500,
+        )
+    assert ln99.params["xi"] == 1.0 and ln99.params["epsilon"] == 0.5 and ln99.params["h"] == 2.0
+    assert all(c.trials == 3 for _, c in paper_configs("reaching", trials=3))
+    with pytest.raises(ValueError, match="task must be one of"):
+        paper_configs("juggling")
+
+
+def test_tiny_reproduction_writes_figures_and_table(tmp_path):
+    result = reproduce(
+        "reaching",
+        tmp_path,
+        command="ladips reproduce reaching --trials 2",
+        progress=False,
+        trials=2,
+        iterations=2,
+        samples=50,
+        workers=1,
+    )
+    assert all(o.completed == [0, 1] and not o.failed for o in result.outcomes)
+    names = {p.name for p in result.figures}
+    assert {"trajectories.png", "best_reward.svg", "diversity.png"} <= names
+    text = result.table.read_text()
+    assert "ladips reproduce reaching --trials 2" in text
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    assert len(rows) == 1 + 3  # header + one row per configuration
+    assert "HiREPS" in rows[1] and "α=ln 1" in rows[2] and "α=ln 9.9" in rows[3]
+    assert "n/a" not in text and "(of 6)" in rows[0]
+
+
+@pytest.mark.slow
+def test_reproduction_shows_the_papers_qualitative_result(tmp_path):
+    """4 trials of each configuration at full size (~1.5 min on 2 cores); the default suite's short
+    form is test_tiny_reproduction_writes_figures_and_table."""
+    import numpy as np
+
+    from ladips.experiments import load_run
+
+    result = reproduce("reaching", tmp_path, progress=False, trials=4, workers=0)
+    runs = {o.folder.name: load_run(o.folder) for o in result.outcomes}
+    best = runs["ladips_ln1"].stack("best_reward")[:, -1]
+    assert np.sum(best > -0.01) >= 3
+    diversity = {name: run.stack("diversity")[:, -1].mean() for name, run in runs.items()}
+    assert diversity["ladips_ln9.9"] < 0.6 < min(diversity["hireps"], diversity["ladips_ln1"])

@@ -1,0 +1,81 @@
+import json
+
+import numpy as np
+import pytest
+
+from ladips._io import TMP_SUFFIX
+from ladips.experiments import ResultFileError, load_run, load_trial, run_experiment, run_trial
+from ladips.experiments.results import (
+    npz_bytes,
+    package_versions,
+    trial_folder,
+    write_trial_result,
+)
+
+
+def _temporary_files(folder):
+    return [p for p in folder.rglob(f"*{TMP_SUFFIX}")]
+
+
+def test_npz_bytes_are_reproducible_and_load(tmp_path):
+    arrays = {"b": np.arange(3.0), "a": np.eye(2, dtype=bool)}
+    data = npz_bytes(arrays)
+    assert data == npz_bytes(dict(reversed(arrays.items())))
+    (tmp_path / "x.npz").write_bytes(data)
+    with np.load(tmp_path / "x.npz") as loaded:
+        np.testing.assert_array_equal(loaded["b"], arrays["b"])
+        assert loaded["a"].dtype == bool
+
+
+def test_trial_files_parse_and_hold_the_metadata(toy_config, tmp_path):
+    result = run_trial(toy_config, 1)
+    write_trial_result(result, tmp_path)
+    arrays, meta = load_trial(tmp_path)
+    assert sorted(arrays) == sorted(result.arrays)
+    np.testing.assert_array_equal(arrays["policy_cov"], result.arrays["policy_cov"])
+    assert meta["trial"] == 1 and meta["seed"] == {"entropy": 0, "spawn_key": [1]}
+    assert meta["config"] == toy_config.to_dict()
+    assert meta["trial_hash"] == toy_config.trial_hash()
+    assert set(meta["versions"]) == {"python", "ladips", "numpy", "scipy", "numba"}
+    assert "git_revision" in meta
+    assert len(meta["wall_time"]) == toy_config.iterations
+    assert _temporary_files(tmp_path) == []
+
+
+def test_package_versions():
+    versions = package_versions()
+    assert versions["numpy"] == np.__version__
+
+
+def test_truncated_or_corrupt_files_raise_a_clear_error(toy_config, tmp_path):
+    write_trial_result(run_trial(toy_config, 0), tmp_path)
+    npz = tmp_path / "result.npz"
+    npz.write_bytes(npz.read_bytes()[:300])
+    with pytest.raises(ResultFileError, match=r"result\.npz"):
+        load_trial(tmp_path)
+    (tmp_path / "result.json").write_text('{"trial": ')
+    with pytest.raises(ResultFileError, match=r"result\.json: not a valid JSON"):
+        load_trial(tmp_path)
+    with pytest.raises(ResultFileError, match="file not found"):
+        load_trial(tmp_path / "nothing")
+
+
+def test_run_folder_layout_and_load_run(toy_config, tmp_path):
+    outcome = run_experiment(toy_config, tmp_path, progress=False)
+    assert outcome.completed == [0, 1] and outcome.failed == {}
+    info = json.loads((tmp_path / "run.json").read_text())
+    assert info["trial_hash"] == toy_config.trial_hash()
+    for index in (0, 1):
+        folder = trial_folder(tmp_path, index)
+        assert sorted(p.name for p in folder.iterdir()) == [
+            "result.json",
+            "result.npz",
+            "status.json",
+        ]
+        assert json.loads((folder / "status.json").read_text())["state"] == "completed"
+    run = load_run(tmp_path)
+    assert run.trials == [0, 1] and run.config == toy_config
+    assert run.stack("best_reward").shape == (2, toy_config.iterations)
+    assert _temporary_files(tmp_path) == []
+    with pytest.raises(KeyError, match="trajectories"):
+        run.stack("trajectories")
