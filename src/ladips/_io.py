@@ -13,6 +13,7 @@ import io
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +26,20 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "clean_temporary_files",
+    "npz_bytes",
 ]
 
 TMP_SUFFIX = ".tmp"
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()  # what open() would give: mkstemp's 0600 would hide results
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -49,6 +61,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     try:
+        os.fchmod(fd, _FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -71,11 +84,24 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def atomic_save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
-    """Save arrays as an uncompressed ``.npz`` atomically (object arrays are refused)."""
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """The bytes of an uncompressed ``.npz`` of ``arrays``, reproducible to the byte.
+
+    Members are written in sorted order with a fixed zip timestamp, so the same arrays always give the
+    same bytes; ``numpy.load`` reads it like any ``.npz``. Object arrays are refused.
+    """
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key in sorted(arrays):
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arrays[key]), allow_pickle=False)
+    return buf.getvalue()
+
+
+def atomic_save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+    """Save arrays as a reproducible uncompressed ``.npz`` (:func:`npz_bytes`), atomically."""
+    atomic_write_bytes(path, npz_bytes(arrays))
 
 
 def clean_temporary_files(folder: str | os.PathLike) -> int:

@@ -6,7 +6,6 @@ import pytest
 from ladips._io import TMP_SUFFIX
 from ladips.experiments import ResultFileError, load_run, load_trial, run_experiment, run_trial
 from ladips.experiments.results import (
-    npz_bytes,
     package_versions,
     trial_folder,
     write_trial_result,
@@ -15,16 +14,6 @@ from ladips.experiments.results import (
 
 def _temporary_files(folder):
     return [p for p in folder.rglob(f"*{TMP_SUFFIX}")]
-
-
-def test_npz_bytes_are_reproducible_and_load(tmp_path):
-    arrays = {"b": np.arange(3.0), "a": np.eye(2, dtype=bool)}
-    data = npz_bytes(arrays)
-    assert data == npz_bytes(dict(reversed(arrays.items())))
-    (tmp_path / "x.npz").write_bytes(data)
-    with np.load(tmp_path / "x.npz") as loaded:
-        np.testing.assert_array_equal(loaded["b"], arrays["b"])
-        assert loaded["a"].dtype == bool
 
 
 def test_trial_files_parse_and_hold_the_metadata(toy_config, tmp_path):

@@ -17,7 +17,6 @@ times, which differ between runs, live in the JSON file.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import platform
@@ -30,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .._io import atomic_write_bytes, atomic_write_json
+from .._io import atomic_write_bytes, atomic_write_json, npz_bytes
 from .config import ExperimentConfig
 from .trial import TrialResult, trial_seeds
 
@@ -51,7 +50,6 @@ __all__ = [
 RESULT_NPZ = "result.npz"
 RESULT_JSON = "result.json"
 RUN_JSON = "run.json"
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
 class ResultFileError(ValueError):
@@ -99,20 +97,6 @@ def git_revision() -> str | None:
         except (OSError, subprocess.SubprocessError):
             _GIT_REVISION.append(None)
     return _GIT_REVISION[0]
-
-
-def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
-    """The bytes of an uncompressed ``.npz`` of ``arrays`` with fixed zip timestamps (reproducible).
-
-    ``numpy.load`` reads it like any ``.npz``; object arrays are refused.
-    """
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-        for key in sorted(arrays):
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
-            with zf.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(arrays[key]), allow_pickle=False)
-    return buf.getvalue()
 
 
 def read_json(path: str | os.PathLike) -> dict[str, Any]:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from .._io import atomic_write_bytes
+from .._io import atomic_write_bytes, npz_bytes
 from .._math import log_softmax, logsumexp
 from .._validation import check_array, check_rng
 from .features import linear_features, n_quadratic_features, quadratic_features
@@ -438,9 +438,9 @@ class GaussianMixturePolicy:
 
     def to_bytes(self) -> bytes:
         """The policy as ``.npz`` bytes (exact round trip with :meth:`from_bytes`)."""
-        buf = io.BytesIO()
-        np.savez(buf, format=np.array(_FORMAT), A=self._A, cov=self._cov, rho=self._rho)
-        return buf.getvalue()
+        return npz_bytes(
+            {"format": np.array(_FORMAT), "A": self._A, "cov": self._cov, "rho": self._rho}
+        )
 
     @classmethod
     def from_bytes(cls, data: bytes, *, source: str = "data") -> GaussianMixturePolicy:
