@@ -274,3 +274,8 @@ def _kill_storm(tmp_path, kills, seed):
 def test_kill_storm(tmp_path):
     """25 kills; the default suite's short form is test_sigkill_then_resume_gives_the_same_result_files."""
     _kill_storm(tmp_path, kills=25, seed=1)
+
+
+def test_kill_storm_short(tmp_path):
+    """The default suite's shortened kill storm: 3 SIGKILLs at random moments."""
+    _kill_storm(tmp_path, kills=3, seed=2)

@@ -215,3 +215,27 @@ def test_bad_evaluation_input_raises(dynamics_task: PlanarReaching) -> None:
     good = dynamics_task.initial_policy(2, np.random.default_rng(0))
     with pytest.raises(ValueError, match="n_per_component"):
         dynamics_task.evaluate_subpolicies(good, np.random.default_rng(0), n_per_component=0)
+
+
+def best_subpolicy_reward(seed: int, iterations: int, tracking: str) -> float:
+    """LaDiPS α = ln 1 with the paper's K = 10, N = 500, ξ = 1, ε = 0.5, h = 2 on the reaching task;
+    the last iteration's best average sub-policy reward on separate evaluation rollouts."""
+    task = PlanarReaching(tracking=tracking)
+    rng = np.random.default_rng(seed)
+    learner = ladips.LaDiPS(task.initial_policy(10, rng), xi=1.0, epsilon=0.5, h=2.0, alpha=0.0)
+    ladips.optimize(learner, task, iterations, 500, rng)
+    return float(
+        task.evaluate_subpolicies(learner.policy, np.random.default_rng(99))["reward"].max()
+    )
+
+
+def test_ladips_learns_to_reach_short() -> None:
+    """Shortened form of the learning test: one trial, 40 iterations, ideal tracking."""
+    assert best_subpolicy_reward(0, 40, "ideal") > -0.01
+
+
+@pytest.mark.slow
+def test_ladips_learns_to_reach() -> None:
+    """Issue 3's bar: above −0.01 within 100 iterations in at least 4 of 5 trials (dynamics)."""
+    best = [best_subpolicy_reward(seed, 100, "dynamics") for seed in range(5)]
+    assert sum(b > -0.01 for b in best) >= 4, best
