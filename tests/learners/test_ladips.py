@@ -41,7 +41,12 @@ def random_problem(rng, d=3, dx=1, definite=True):
     psi = np.c_[rng.standard_normal((20, dx)), np.ones(20)]
     C = psi.T @ psi / 20
     return _SubpolicyProblem.build(
-        rng.standard_normal((d, p)), random_spd(rng, d), model, C, xi=0.7, beta=-1.0
+        rng.standard_normal((d, p)),
+        np.linalg.cholesky(random_spd(rng, d)),
+        model,
+        C,
+        xi=0.7,
+        beta=-1.0,
     )
 
 
@@ -396,3 +401,57 @@ def test_bad_tell_arguments():
         LaDiPS("policy")
     with pytest.raises(ValueError, match="K = 1"):
         ContextualMORE(random_policy(rng, K=2))
+
+
+def test_tiny_ill_conditioned_covariance_still_uses_its_kl_budget():
+    """After many entropy-bounded updates log|Σ| ≈ −345 with condition 1e8 is normal: the dual must
+    still be solved to its optimum (its constant terms grow like 1/Σ), not stop after a timid step."""
+    rng = np.random.default_rng(0)
+    d = 15
+    V = np.linalg.qr(rng.standard_normal((d, d)))[0]
+    cov = (V * np.logspace(-14, -6, d)) @ V.T
+    cov = 0.5 * (cov + cov.T)
+    policy = GaussianMixturePolicy.from_means(np.ones((1, d)), cov[None], dim_context=1)
+    learner = ContextualMORE(policy, xi=1.0, h=2.0)
+    assert policy.logdet_cov[0] < -300
+    target = 1.0 + 5.0 * np.sqrt(np.diag(cov))
+    for _ in range(3):
+        x = rng.uniform(-0.5, 0.5, (500, 1))
+        t = learner.ask(x, rng)
+        old = learner.policy
+        m = learner.tell(x, t, -np.sum((t - target) ** 2, axis=1))
+        check_update(learner, old, m, x)
+        assert 0.9 <= m["sub_kl"][0] <= 1.0 + TOL
+
+
+def test_gating_models_survive_a_zero_importance_weight_on_the_dominant_sample():
+    from ladips.learners.ladips import fit_gating_models
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (6, 1))
+    log_density = np.full((6, 2), -900.0)
+    log_density[0, 0] = 0.0  # sample 0 dominates component 0 by e^900 ...
+    importance = np.array([0.0, 1.0, 1.0, 1.0, 1.0, 1.0])  # ... but its importance weight is 0
+    rho_bar = fit_gating_models(x, rng.standard_normal(6), log_density, importance)
+    assert np.all(np.isfinite(rho_bar))
+
+
+def test_options_passed_by_keyword():
+    policy = random_policy(np.random.default_rng(0), K=2)
+    assert LaDiPS(policy, min_ess=5).min_ess == 5
+    assert ladips.HiREPS(policy, min_ess=5).min_ess == 5
+    with pytest.raises(ValueError, match="epsilon does not apply"):
+        ContextualMORE(random_policy(np.random.default_rng(0), K=1), epsilon=0.3)
+    with pytest.raises(ValueError, match="ridge"):
+        LaDiPS(policy, ridge=0.0)
+    with pytest.raises(ValueError, match="max_samples"):
+        LaDiPS(policy, max_samples="a")
+
+
+def test_rewards_too_large_to_standardise_are_refused():
+    rng = np.random.default_rng(0)
+    learner = LaDiPS(random_policy(rng))
+    x = np.zeros((5, 1))
+    t = learner.ask(x, rng)
+    with pytest.raises(ValueError, match="rewards must have magnitudes below"):
+        learner.tell(x, t, np.full(5, 1e200))

@@ -78,7 +78,10 @@ def ridge_solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
             )
         except LinAlgError:
             return np.linalg.lstsq(reg, rhs, rcond=None)[0]
-    return np.linalg.solve(reg, rhs[..., None])[..., 0]
+    try:
+        return np.linalg.solve(reg, rhs[..., None])[..., 0]
+    except LinAlgError:  # a singular fit in the stack: least squares for all of them
+        return (np.linalg.pinv(reg) @ rhs[..., None])[..., 0]
 
 
 def standardise_columns(

@@ -37,6 +37,7 @@ from ..policy import GaussianMixturePolicy
 __all__ = ["Batch", "Learner", "Task", "optimize"]
 
 _BLAS = ThreadpoolController()
+_MAX_REWARD = 1e100
 
 
 class Task(Protocol):
@@ -80,8 +81,10 @@ class Learner:
     policy : GaussianMixturePolicy
         The initial policy (not modified).
     max_samples : int
-        How many samples an update may use: this iteration's plus the newest kept ones. 0 (default)
-        keeps nothing.
+        How many samples an update may use: this iteration's plus the newest kept ones, up to
+        ``max_samples`` in all (the paper's table tennis: 50 new per iteration, ``max_samples=1000``).
+        An iteration that brings more than ``max_samples`` new samples uses all of them and no kept
+        ones. 0 (default) keeps nothing.
     nonfinite : {"raise", "drop"}
         What ``tell`` does with NaN or infinite rewards.
     """
@@ -91,7 +94,9 @@ class Learner:
     ) -> None:
         if not isinstance(policy, GaussianMixturePolicy):
             raise ValueError(f"policy must be a GaussianMixturePolicy, got {type(policy).__name__}")
-        if int(max_samples) != max_samples or max_samples < 0:
+        if not isinstance(max_samples, int | np.integer | float) or int(max_samples) != max_samples:
+            raise ValueError(f"max_samples must be an integer ≥ 0, got {max_samples!r}")
+        if max_samples < 0:
             raise ValueError(f"max_samples must be an integer ≥ 0, got {max_samples!r}")
         if nonfinite not in ("raise", "drop"):
             raise ValueError(f"nonfinite must be 'raise' or 'drop', got {nonfinite!r}")
@@ -142,6 +147,11 @@ class Learner:
         n = contexts.shape[0]
         thetas = self._policy.check_thetas(thetas, n)
         rewards = check_array(rewards, "rewards", (n,), finite=self.nonfinite == "raise")
+        if np.nanmax(np.abs(rewards), initial=0.0) > _MAX_REWARD:
+            raise ValueError(
+                f"rewards must have magnitudes below {_MAX_REWARD:g} (their standardisation would "
+                "overflow); rescale them — every learner is invariant to the reward scale"
+            )
         keep = np.isfinite(rewards)
         dropped = int(n - keep.sum())
         contexts, thetas, rewards = contexts[keep], thetas[keep], rewards[keep]

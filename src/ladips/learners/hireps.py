@@ -483,7 +483,9 @@ class HiREPS(Learner):
         self.kappa = kappa
         default_ess = policy.dim_theta + policy.dim_context + 1
         self.min_ess = (
-            float(default_ess) if min_ess is None else check_positive(min_ess, "min_ess", True)
+            float(default_ess)
+            if min_ess is None
+            else check_positive(min_ess, "min_ess", allow_zero=True)
         )
 
     def _update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:

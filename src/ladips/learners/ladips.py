@@ -90,8 +90,7 @@ def _context_weights(log_gating: np.ndarray) -> np.ndarray:
     weights : array, shape (n, K)
         Columns sum to one (even where q(j|x) underflows to 0 everywhere).
     """
-    w = np.exp(log_gating - log_gating.max(axis=0))
-    return w / w.sum(axis=0)
+    return _normalised_log_weights(log_gating)
 
 
 def subpolicy_weights(
@@ -206,13 +205,20 @@ def fit_quadratic_model(
 
 @dataclass(frozen=True)
 class _SubpolicyProblem:
-    """The data of one component's dual: old component, reward model, context moments, bounds."""
+    """The data of one component's dual: old component, reward model, context moments, bounds.
+
+    The model's θ-terms enter through G = 2 Q_θθ A + [2 Q_θx, r_θ], so that L = ΛA + G and the update
+    is A′ = A + F G: written this way the dual carries no (η, ω)-independent constant of the size of
+    Q (∝ 1/Σ when the covariance has shrunk), which would stall the optimiser's relative stopping
+    rule far from the optimum, and A′ has no cancellation.
+    """
 
     A: np.ndarray  # (d, p) old mean map
-    P: np.ndarray  # (d, d) old precision
+    chol: np.ndarray  # (d, d) Cholesky factor of the old covariance Σ
+    P: np.ndarray  # (d, d) old precision Σ⁻¹
     logdet_cov: float  # log|Σ|
     Qtt: np.ndarray  # (d, d)
-    Lq: np.ndarray  # (d, p) = [2 Q_θx, r_θ]
+    G: np.ndarray  # (d, p) = 2 Q_θθ A + [2 Q_θx, r_θ]
     C: np.ndarray  # (p, p) E_j[ψψᵀ]
     xi: float
     beta: float
@@ -221,22 +227,23 @@ class _SubpolicyProblem:
     def build(
         cls,
         A: np.ndarray,
-        cov: np.ndarray,
+        chol: np.ndarray,
         model: QuadraticModel,
         C: np.ndarray,
         xi: float,
         beta: float,
     ) -> _SubpolicyProblem:
         d = A.shape[0]
+        chol_inv = np.linalg.inv(chol)
+        Qtt = model.Q[:d, :d]
         Lq = np.concatenate([2.0 * model.Q[:d, d:], model.linear[:d, None]], axis=1)
-        P = np.linalg.inv(cov)
-        P = 0.5 * (P + P.T)
         return cls(
             A=A,
-            P=P,
-            logdet_cov=float(np.linalg.slogdet(cov)[1]),
-            Qtt=model.Q[:d, :d],
-            Lq=Lq,
+            chol=chol,
+            P=chol_inv.T @ chol_inv,
+            logdet_cov=float(2.0 * np.log(np.diag(chol)).sum()),
+            Qtt=Qtt,
+            G=2.0 * Qtt @ A + Lq,
             C=C,
             xi=xi,
             beta=beta,
@@ -244,23 +251,26 @@ class _SubpolicyProblem:
 
     def eta_min(self) -> float:
         """Smallest η for which Λ = ηP − 2Q_θθ is positive definite (with a margin)."""
-        # generalised eigenvalues of Q_θθ v = μ P v: Λ ≻ 0 iff η > 2 max μ
-        Lp = np.linalg.cholesky(self.P)
-        Li = np.linalg.inv(Lp)
-        mu = np.linalg.eigvalsh(Li @ self.Qtt @ Li.T).max()
+        # Λ ≻ 0 iff η > 2 max μ, μ the eigenvalues of Q_θθ v = μ P v, i.e. of Lᵀ Q_θθ L (Σ = L Lᵀ)
+        mu = np.linalg.eigvalsh(self.chol.T @ self.Qtt @ self.chol).max()
         return max(1e-8, 2.0 * mu * (1.0 + 1e-6) + 1e-10) if mu > 0 else 1e-8
 
-    def solve(self, eta: float, omega: float) -> tuple[np.ndarray, np.ndarray] | None:
-        """New mean map A′ = F L and covariance Σ′ = (η + ω) F, or None if Λ is not PD."""
-        Lam = eta * self.P - 2.0 * self.Qtt
+    def factor(self, eta: float) -> tuple[np.ndarray, float] | None:
+        """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite."""
         try:
-            chol = np.linalg.cholesky(Lam)
+            chol = np.linalg.cholesky(eta * self.P - 2.0 * self.Qtt)
         except np.linalg.LinAlgError:
             return None
-        L = eta * self.P @ self.A + self.Lq
         Ci = np.linalg.inv(chol)
-        F = Ci.T @ Ci
-        return F @ L, (eta + omega) * F
+        return Ci.T @ Ci, float(2.0 * np.log(np.diag(Ci)).sum())
+
+    def solve(self, eta: float, omega: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """New mean map A′ = A + F G (= F L) and covariance Σ′ = (η + ω) F, or None."""
+        fac = self.factor(eta)
+        if fac is None:
+            return None
+        F = fac[0]
+        return self.A + F @ self.G, (eta + omega) * F
 
 
 def subpolicy_dual(params: np.ndarray, problem: _SubpolicyProblem) -> tuple[float, np.ndarray]:
@@ -271,6 +281,8 @@ def subpolicy_dual(params: np.ndarray, problem: _SubpolicyProblem) -> tuple[floa
         g(η, ω) = ηξ − ωβ + ½ tr(M E_j[ψψᵀ]) − ½ η log|2πΣ| + ½ (η+ω) log|2π(η+ω)F|,
         \quad M = LᵀFL − η AᵀPA,
 
+    evaluated up to a constant: with L = ΛA + G, M = GᵀFG + (AᵀG + GᵀA − 2AᵀQ_θθA), and the bracket
+    does not depend on (η, ω), so it is left out (see :class:`_SubpolicyProblem`).
     ∂g/∂η = ξ − E_j KL(π_j‖q_j), ∂g/∂ω = H(π_j) − β.
 
     Parameters
@@ -286,28 +298,22 @@ def subpolicy_dual(params: np.ndarray, problem: _SubpolicyProblem) -> tuple[floa
     """
     eta, omega = float(params[0]), float(params[1])
     pb = problem
-    d = pb.A.shape[0]
-    Lam = eta * pb.P - 2.0 * pb.Qtt
-    try:
-        chol = np.linalg.cholesky(Lam)
-    except np.linalg.LinAlgError:
+    fac = pb.factor(eta)
+    if fac is None:
         return np.inf, np.zeros(2)
-    Ci = np.linalg.inv(chol)
-    F = Ci.T @ Ci
-    L = eta * pb.P @ pb.A + pb.Lq
-    FL = F @ L
-    M = L.T @ FL - eta * pb.A.T @ pb.P @ pb.A
+    F, logdet_F = fac
+    d = pb.A.shape[0]
+    FG = F @ pb.G
     tau = eta + omega
-    logdet_F = 2.0 * np.log(np.diag(Ci)).sum()
     logdet_new = d * np.log(tau) + logdet_F
     g = (
         eta * pb.xi
         - omega * pb.beta
-        + 0.5 * np.sum(M * pb.C)
+        + 0.5 * np.sum((pb.G.T @ FG) * pb.C)
         - 0.5 * eta * (d * _LOG_2PI + pb.logdet_cov)
         + 0.5 * tau * (d * _LOG_2PI + logdet_new)
     )
-    kl = expected_gaussian_kl(FL, tau * F, logdet_new, pb.A, pb.P, pb.logdet_cov, pb.C)
+    kl = expected_gaussian_kl(pb.A + FG, tau * F, logdet_new, pb.A, pb.P, pb.logdet_cov, pb.C)
     entropy = 0.5 * (logdet_new + d * (_LOG_2PI + 1.0))
     return float(g), np.array([pb.xi - kl, entropy - pb.beta])
 
@@ -337,6 +343,19 @@ def _minimise_dual(
 
 
 # ============================================================================ gating layer
+
+
+def _log_or_minus_inf(c: np.ndarray) -> np.ndarray:
+    """log c with log 0 = −inf (without a divide warning)."""
+    return np.log(c, where=c > 0, out=np.full(c.shape, -np.inf))
+
+
+def _normalised_log_weights(logw: np.ndarray) -> np.ndarray:
+    """Columns of exp(logw) normalised to sum to one, in log space; an all −inf column is uniform."""
+    top = logw.max(axis=0)
+    w = np.exp(logw - np.where(np.isfinite(top), top, 0.0))
+    total = w.sum(axis=0)
+    return np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / logw.shape[0])
 
 
 def fit_gating_models(
@@ -370,9 +389,7 @@ def fit_gating_models(
     phis, mean, scale = standardise_columns(quadratic_features(contexts), np.full(n, 1.0 / n))
     sr = rewards.std()
     rs = (rewards - rewards.mean()) / (sr if sr > 0 else 1.0)
-    logw = log_density - log_density.max(axis=0) + np.log(importance)[:, None]
-    w = np.exp(logw)
-    w /= w.sum(axis=0)
+    w = _normalised_log_weights(log_density + _log_or_minus_inf(importance)[:, None])
     gram = np.einsum("nk,nf,ng->kfg", w, phis, phis)
     beta = ridge_solve(gram, (w * rs[:, None]).T @ phis, ridge)
     rho_bar = unstandardise(beta, mean, scale)
@@ -448,7 +465,8 @@ class LaDiPS(Learner):
     ``tell`` returns, per component (arrays of shape (K,)): ``sub_kl``, ``sub_entropy``, ``sub_eta``,
     ``sub_omega``, ``sub_ess``, ``sub_failed``, ``sub_starved``; for the gating: ``gating_kl``,
     ``gating_entropy``, ``gating_eta``, ``gating_omega``, ``gating_failed``; and ``failures`` (number
-    of failed duals), ``n_samples``, ``reuse_ess``, ``dropped``. KL and entropies are those of the
+    of failed duals), ``sub_tries`` (starting points the sub-policy dual needed, per component; 0 if
+    skipped), ``n_samples``, ``reuse_ess``, ``dropped``. KL and entropies are those of the
     returned policy against the old one.
     """
 
@@ -482,11 +500,13 @@ class LaDiPS(Learner):
         self.responsibility_power = check_positive(
             responsibility_power, "responsibility_power", allow_zero=True
         )
-        self.ridge = check_positive(ridge, "ridge", allow_zero=True)
+        self.ridge = check_positive(ridge, "ridge")
         self.tol = check_positive(tol, "tol")
         default_ess = policy.dim_theta + policy.dim_context + 1
         self.min_ess = (
-            float(default_ess) if min_ess is None else check_positive(min_ess, "min_ess", True)
+            float(default_ess)
+            if min_ess is None
+            else check_positive(min_ess, "min_ess", allow_zero=True)
         )
 
     # ------------------------------------------------------------------ update
@@ -521,7 +541,7 @@ class LaDiPS(Learner):
         log_gating = old.gating_log_probs(x)
         q_context = _context_weights(log_gating)
         log_joint = log_gating + old.component_log_probs(x, theta)
-        A, cov = old.A.copy(), old.cov.copy()
+        A, cov, chol = old.A.copy(), old.cov.copy(), old.cholesky
         out = {k: np.zeros(K) for k in ("sub_eta", "sub_omega", "sub_ess", "sub_tries")} | {
             k: np.zeros(K, dtype=bool) for k in ("sub_failed", "sub_starved")
         }
@@ -535,7 +555,7 @@ class LaDiPS(Learner):
             model = fit_quadratic_model(z, r, w, self.ridge)
             C = (psi * q_context[:, j, None]).T @ psi
             problem = _SubpolicyProblem.build(
-                A[j], cov[j], model, C, self.xi, entropy_old[j] - self.h
+                A[j], chol[j], model, C, self.xi, entropy_old[j] - self.h
             )
             solution = self._solve_subpolicy(problem)
             if solution is None:
@@ -557,9 +577,11 @@ class LaDiPS(Learner):
             if new is None or not (np.all(np.isfinite(new[0])) and np.all(np.isfinite(new[1]))):
                 return False
             A_new, cov_new = new
-            sign, logdet = np.linalg.slogdet(cov_new)
-            if sign <= 0:
+            try:
+                chol = np.linalg.cholesky(0.5 * (cov_new + cov_new.T))
+            except np.linalg.LinAlgError:
                 return False
+            logdet = 2.0 * np.log(np.diag(chol)).sum()
             kl = expected_gaussian_kl(A_new, cov_new, logdet, pb.A, pb.P, pb.logdet_cov, pb.C)
             entropy = 0.5 * (logdet + d * (_LOG_2PI + 1.0))
             return bool(kl <= pb.xi * (1 + self.tol) and entropy >= pb.beta - self.tol)
@@ -627,6 +649,9 @@ class ContextualMORE(LaDiPS):
     def __init__(
         self, policy: GaussianMixturePolicy, xi: float = 1.0, h: float = 2.0, **kwargs: Any
     ) -> None:
+        for name in ("epsilon", "alpha", "responsibility_power"):
+            if name in kwargs:
+                raise ValueError(f"{name} does not apply to ContextualMORE (K = 1, no gating)")
         if isinstance(policy, GaussianMixturePolicy) and policy.n_components != 1:
             raise ValueError(
                 f"policy must have K = 1 component for ContextualMORE, got {policy.n_components}"

@@ -147,9 +147,14 @@ class GaussianMixturePolicy:
             raise ValueError(f"A must have shape (K, dθ, dx + 1) with K, dθ ≥ 1, got {A.shape}")
         K, d, p = A.shape
         cov = check_array(cov, "cov", (K, d, d))
-        asym = np.abs(cov - np.swapaxes(cov, 1, 2)).max()
-        if asym > 1e-10 * max(1.0, np.abs(cov).max()):
-            raise ValueError(f"cov must be symmetric, the largest asymmetry is {asym:.3g}")
+        asym = np.abs(cov - np.swapaxes(cov, 1, 2)).max(axis=(1, 2))
+        scale = np.abs(cov).max(axis=(1, 2))
+        if np.any(asym > 1e-10 * scale):
+            j = int(np.argmax(asym / np.where(scale > 0, scale, 1.0)))
+            raise ValueError(
+                f"cov must be symmetric: cov[{j}] has an asymmetry of {asym[j]:.3g} "
+                f"relative to entries of size {scale[j]:.3g}"
+            )
         cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
         dphi = n_quadratic_features(p - 1)
         rho = np.zeros((K, dphi)) if rho is None else check_array(rho, "rho", (K, dphi))
