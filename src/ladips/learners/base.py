@@ -87,10 +87,18 @@ class Learner:
         ones. 0 (default) keeps nothing.
     nonfinite : {"raise", "drop"}
         What ``tell`` does with NaN or infinite rewards.
+    min_ess : float, optional
+        A component (option) whose weights have a smaller effective sample size is *starved*: it
+        keeps its parameters. Default dθ + dx + 1, the fewest samples a linear-Gaussian fit needs.
     """
 
     def __init__(
-        self, policy: GaussianMixturePolicy, *, max_samples: int = 0, nonfinite: str = "raise"
+        self,
+        policy: GaussianMixturePolicy,
+        *,
+        max_samples: int = 0,
+        nonfinite: str = "raise",
+        min_ess: float | None = None,
     ) -> None:
         if not isinstance(policy, GaussianMixturePolicy):
             raise ValueError(f"policy must be a GaussianMixturePolicy, got {type(policy).__name__}")
@@ -101,6 +109,12 @@ class Learner:
         if nonfinite not in ("raise", "drop"):
             raise ValueError(f"nonfinite must be 'raise' or 'drop', got {nonfinite!r}")
         self._policy = policy
+        default_ess = policy.dim_theta + policy.dim_context + 1
+        self.min_ess = (
+            float(default_ess)
+            if min_ess is None
+            else check_positive(min_ess, "min_ess", allow_zero=True)
+        )
         self.max_samples = int(max_samples)
         self.nonfinite = nonfinite
         d, dx = policy.dim_theta, policy.dim_context

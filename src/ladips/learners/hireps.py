@@ -475,18 +475,12 @@ class HiREPS(Learner):
         min_ess: float | None = None,
         nonfinite: str = "raise",
     ) -> None:
-        super().__init__(policy, max_samples=max_samples, nonfinite=nonfinite)
+        super().__init__(policy, max_samples=max_samples, nonfinite=nonfinite, min_ess=min_ess)
         self.epsilon = check_positive(epsilon, "epsilon")
         kappa = check_positive(kappa, "kappa")
         if kappa > 1.0:
             raise ValueError(f"kappa must be in (0, 1], got {kappa!r}")
         self.kappa = kappa
-        default_ess = policy.dim_theta + policy.dim_context + 1
-        self.min_ess = (
-            float(default_ess)
-            if min_ess is None
-            else check_positive(min_ess, "min_ess", allow_zero=True)
-        )
 
     def _update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
         old = self.policy

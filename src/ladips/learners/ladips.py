@@ -485,7 +485,7 @@ class LaDiPS(Learner):
         min_ess: float | None = None,
         nonfinite: str = "raise",
     ) -> None:
-        super().__init__(policy, max_samples=max_samples, nonfinite=nonfinite)
+        super().__init__(policy, max_samples=max_samples, nonfinite=nonfinite, min_ess=min_ess)
         self.xi = check_positive(xi, "xi")
         self.epsilon = check_positive(epsilon, "epsilon")
         self.h = check_positive(h, "h")
@@ -502,12 +502,6 @@ class LaDiPS(Learner):
         )
         self.ridge = check_positive(ridge, "ridge")
         self.tol = check_positive(tol, "tol")
-        default_ess = policy.dim_theta + policy.dim_context + 1
-        self.min_ess = (
-            float(default_ess)
-            if min_ess is None
-            else check_positive(min_ess, "min_ess", allow_zero=True)
-        )
 
     # ------------------------------------------------------------------ update
 
