@@ -420,6 +420,25 @@ class PlanarArm:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _link_trig(p1, p2, p3):  # pragma: no cover - compiled
+    """sin of the absolute link angles and cos/sin of their pairwise differences."""
+    s1, c1 = np.sin(p1), np.cos(p1)
+    s2, c2 = np.sin(p2), np.cos(p2)
+    s3, c3 = np.sin(p3), np.cos(p3)
+    return (
+        s1,
+        s2,
+        s3,
+        c1 * c2 + s1 * s2,
+        s1 * c2 - c1 * s2,
+        c1 * c3 + s1 * s3,
+        s1 * c3 - c1 * s3,
+        c2 * c3 + s2 * s3,
+        s2 * c3 - c2 * s3,
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _inverse3(q1, q2, q3, v1, v2, v3, a1, a2, a3, D, G, g):  # pragma: no cover - compiled
     """Joint torques τ = M q̈ + h of the 3-link arm (absolute-angle form)."""
     p2 = q1 + q2
@@ -428,15 +447,7 @@ def _inverse3(q1, q2, q3, v1, v2, v3, a1, a2, a3, D, G, g):  # pragma: no cover 
     w3 = w2 + v3
     b2 = a1 + a2
     b3 = b2 + a3
-    s1, c1 = np.sin(q1), np.cos(q1)
-    s2, c2 = np.sin(p2), np.cos(p2)
-    s3, c3 = np.sin(p3), np.cos(p3)
-    c12 = c1 * c2 + s1 * s2
-    s12 = s1 * c2 - c1 * s2
-    c13 = c1 * c3 + s1 * s3
-    s13 = s1 * c3 - c1 * s3
-    c23 = c2 * c3 + s2 * s3
-    s23 = s2 * c3 - c2 * s3
+    s1, s2, s3, c12, s12, c13, s13, c23, s23 = _link_trig(q1, p2, p3)
     ww1, ww2, ww3 = v1 * v1, w2 * w2, w3 * w3
     Q1 = D[0, 0] * a1 + D[0, 1] * c12 * b2 + D[0, 2] * c13 * b3
     Q1 += D[0, 1] * s12 * ww2 + D[0, 2] * s13 * ww3 - g * G[0] * s1
@@ -475,15 +486,7 @@ def _accel(q1, q2, q3, v1, v2, v3, t1, t2, t3, D, G, g):  # pragma: no cover - c
     w1 = v1
     w2 = v1 + v2
     w3 = w2 + v3
-    s1, c1 = np.sin(p1), np.cos(p1)
-    s2, c2 = np.sin(p2), np.cos(p2)
-    s3, c3 = np.sin(p3), np.cos(p3)
-    c12 = c1 * c2 + s1 * s2
-    s12 = s1 * c2 - c1 * s2
-    c13 = c1 * c3 + s1 * s3
-    s13 = s1 * c3 - c1 * s3
-    c23 = c2 * c3 + s2 * s3
-    s23 = s2 * c3 - c2 * s3
+    s1, s2, s3, c12, s12, c13, s13, c23, s23 = _link_trig(p1, p2, p3)
     m11 = D[0, 0]
     m22 = D[1, 1]
     m33 = D[2, 2]
