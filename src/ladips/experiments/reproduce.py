@@ -83,16 +83,18 @@ def _cell(values: np.ndarray, rng: np.random.Generator, fmt: str) -> str:
 
 
 def results_table(runs: list[RunResults], *, rng: np.random.Generator | None = None) -> str:
-    """Markdown table of the final results of ``runs``: mean [95% bootstrap interval] over trials."""
+    """Markdown table of the final results of ``runs``: mean [95% bootstrap interval] over trials,
+    and for the best sub-policy reward also the median and the range over trials (a few stalled
+    trials can dominate a mean of rewards that span orders of magnitude)."""
     rng = np.random.default_rng(0) if rng is None else rng
     n_points = next(
         (r.arrays[0]["point_distance"].shape[-1] for r in runs if r.has("point_distance")), None
     )
     points = f"points covered ≤ {COVER_RADIUS} m" + (f" (of {n_points})" if n_points else "")
     lines = [
-        f"| configuration | trials | best sub-policy reward | diversity distance | {points} "
-        "| active sub-policies |",
-        "|---|---|---|---|---|---|",
+        f"| configuration | trials | best sub-policy reward | median [worst, best trial] "
+        f"| diversity distance | {points} | active sub-policies |",
+        "|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         best = run.stack("best_reward")[:, -1]
@@ -101,6 +103,7 @@ def results_table(runs: list[RunResults], *, rng: np.random.Generator | None = N
         active = run.stack("active")[:, -1]
         lines.append(
             f"| {run.label} | {len(run.trials)} | {_cell(best, rng, '.3g')} | "
+            f"{np.median(best):.3g} [{best.min():.3g}, {best.max():.3g}] | "
             f"{_cell(diversity, rng, '.3f')} | {_cell(covered, rng, '.2f')} | "
             f"{_cell(active, rng, '.2f')} |"
         )
