@@ -502,6 +502,8 @@ class LaDiPS(Learner):
         )
         self.ridge = check_positive(ridge, "ridge")
         self.tol = check_positive(tol, "tol")
+        # the last (η, ω) of each component's dual: the first starting point of its next one
+        self._warm_start = np.ones((policy.n_components, 2))
 
     # ------------------------------------------------------------------ update
 
@@ -551,17 +553,21 @@ class LaDiPS(Learner):
             problem = _SubpolicyProblem.build(
                 A[j], chol[j], model, C, self.xi, entropy_old[j] - self.h
             )
-            solution = self._solve_subpolicy(problem)
+            solution = self._solve_subpolicy(problem, self._warm_start[j])
             if solution is None:
                 out["sub_failed"][j] = True
                 continue
             (A[j], cov[j]), (eta, omega), tries = solution
             out["sub_eta"][j], out["sub_omega"][j], out["sub_tries"][j] = eta, omega, tries
+            self._warm_start[j] = eta, omega
             log_joint[:, j] = log_gating[:, j] + gaussian_log_density(theta, psi, A[j], cov[j])
         return A, cov, out
 
-    def _solve_subpolicy(self, pb: _SubpolicyProblem) -> Any:
-        """Minimise the dual; return ((A′, Σ′), (η, ω), tries) or None if every start fails."""
+    def _solve_subpolicy(
+        self, pb: _SubpolicyProblem, warm: tuple[float, float] | np.ndarray = (1.0, 1.0)
+    ) -> Any:
+        """Minimise the dual from ``warm``, then the fixed starting points; return
+        ((A′, Σ′), (η, ω), tries) or None if every start fails."""
         d = pb.A.shape[0]
         eta_lo = pb.eta_min()
         bounds = [(eta_lo, _ETA_MAX), (0.0, _ETA_MAX)]
@@ -580,7 +586,7 @@ class LaDiPS(Learner):
             entropy = 0.5 * (logdet + d * (_LOG_2PI + 1.0))
             return bool(kl <= pb.xi * (1 + self.tol) and entropy >= pb.beta - self.tol)
 
-        starts = tuple((max(e, 2 * eta_lo), o) for e, o in _STARTS)
+        starts = tuple((max(e, 2 * eta_lo), o) for e, o in ((warm[0], warm[1]), *_STARTS))
         params, tries = _minimise_dual(lambda p: subpolicy_dual(p, pb), starts, bounds, accept)
         if params is None:
             return None
