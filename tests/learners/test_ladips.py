@@ -254,7 +254,7 @@ def test_failed_dual_keeps_the_old_parameters(monkeypatch):
     rng = np.random.default_rng(0)
     policy = random_policy(rng, K=2, d=3, dx=1)
     learner = LaDiPS(policy, xi=0.5, epsilon=0.3, h=1.0)
-    monkeypatch.setattr(learner, "_solve_subpolicy", lambda pb: None)
+    monkeypatch.setattr(learner, "_solve_subpolicy", lambda pb, warm: None)
     contexts = rng.uniform(-1, 1, (100, 1))
     thetas = learner.ask(contexts, rng)
     metrics = learner.tell(contexts, thetas, -np.sum(thetas**2, axis=1))
