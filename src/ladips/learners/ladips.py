@@ -41,6 +41,11 @@ Choices where SPEC is silent (documented here):
 * The context features of the gating regression are standardised column by column with the batch's
   (unweighted) moments; the ridge then acts in standardised units, which also regularises nearly
   collinear contexts.
+* The sub-policy dual is evaluated without its (η, ω)-independent constant, through
+  G = 2Q_θθA + [2Q_θx, r_θ] and A′ = A + FG (:class:`_SubpolicyProblem`): after 100 entropy-bounded
+  updates that constant reaches 1e10 and stalls L-BFGS-B's relative stopping rule far from the optimum.
+* Each component's dual starts from that component's (η, ω) of the previous update, then from fixed
+  starting points (1, 1), (10, 10), (0.1, 0.1), (100, 100), (0.01, 0.01) until the bounds check passes.
 """
 
 from __future__ import annotations
