@@ -12,6 +12,10 @@ The rewards come from a contextual quadratic with a random negative definite cur
 spread like an early iteration of the reaching task. The step shares are measured by timing the
 learner's own functions (weights, reward model, both duals, gating reward models) inside the update, with
 a profiler-free wrapper, so they add up to slightly less than the whole.
+
+Last, the dominant step alone — the ten quadratic reward models of a K = 10 update — against a
+straightforward reference run in the same process (per component: build the monomials, ``lstsq`` on
+the weighted 500 × 153 system), with the ratio.
 """
 
 from __future__ import annotations
@@ -108,6 +112,44 @@ def bench(K: int, n_new: int, max_samples: int, repeats: int) -> None:
         print(f"    {label:16s} {1e3 * np.median(v):7.2f} ms  {100 * np.median(v) / total:5.1f} %")
 
 
+def reference_reward_models(z: np.ndarray, r: np.ndarray, W: np.ndarray) -> list[np.ndarray]:
+    """The straightforward way to the K reward models, for the ratio: per component, standardise,
+    build the 500 × 153 monomials and solve the weighted least-squares problem with ``lstsq``."""
+    out = []
+    a, b = np.triu_indices(z.shape[1])
+    for w in W:
+        m = w @ z
+        s = np.sqrt(w @ (z - m) ** 2)
+        zs = (z - m) / s
+        phi = np.concatenate([np.ones((len(z), 1)), zs, zs[:, a] * zs[:, b]], axis=1)
+        sw = np.sqrt(w)[:, None]
+        out.append(np.linalg.lstsq(sw * phi, sw[:, 0] * r, rcond=None)[0])
+    return out
+
+
+def bench_reward_models(repeats: int) -> None:
+    """The dominant step alone: K = 10 reward models of N = 500, ours against the reference."""
+    rng = np.random.default_rng(1)
+    z = rng.standard_normal((500, 16))
+    r = -np.sum(z**2, axis=1)
+    W = rng.random((10, 500))
+    W /= W.sum(axis=1, keepdims=True)
+    times = {"ours": [], "reference": []}
+    for _ in range(repeats + 1):
+        t0 = time.perf_counter()
+        for w in W:
+            ladips_module.fit_quadratic_model(z, r, w)
+        times["ours"].append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        reference_reward_models(z, r, W)
+        times["reference"].append(time.perf_counter() - t0)
+    ours, ref = (float(np.median(times[k][1:])) for k in ("ours", "reference"))
+    print(
+        f"10 quadratic reward models (500 × 153): ours {1e3 * ours:6.2f} ms, straightforward "
+        f"lstsq reference {1e3 * ref:6.2f} ms, ratio {ref / ours:4.1f}x"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
@@ -116,6 +158,7 @@ def main() -> None:
         bench(10, 500, 0, args.repeats)
         bench(1, 500, 0, args.repeats)
         bench(10, 500, 1000, args.repeats)
+        bench_reward_models(args.repeats)
 
 
 if __name__ == "__main__":
