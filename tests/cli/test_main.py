@@ -74,7 +74,18 @@ def test_run_writes_its_files_and_figures(tmp_path, capsys):
         (["run", "reaching", "--epsilon", "-1"], "epsilon must be in"),
         (["run", "quadratic", "--tracking", "ideal"], "--tracking applies to the reaching task"),
         (["run", "reaching", "--algo", "more", "-K", "3"], "components must be 1"),
-        (["run", "reaching", "--bogus"], "unrecognized arguments: --bogus"),
+        (["run", "reaching", "--bogus"], "ladips run: error: unrecognized arguments: --bogus"),
+        (
+            ["run", "quadratic", "--iteratons", "3"],
+            "ladips run: error: unrecognized arguments: --iteratons 3 (did you mean --iterations?)",
+        ),
+        (
+            ["reproduce", "reaching", "--sampels=3"],
+            "ladips reproduce: error: unrecognized arguments: --sampels=3 (did you mean --samples?)",
+        ),
+        (["run", "quadratic", "--checkpoint-every", "0"], "--checkpoint-every: must be ≥ 1, got 0"),
+        (["reproduce", "reaching", "--checkpoint-every", "-2"], "must be ≥ 1, got -2"),
+        (["plot", "somewhere", "--trial", "-1"], "--trial: must be a trial index ≥ 0, got -1"),
         (["frobnicate"], "invalid choice"),
         (["plot", "/nonexistent/run"], "is not a run folder"),
         (["reproduce", "reaching", "--trials", "0"], "trials must be ≥ 1"),
@@ -158,3 +169,79 @@ def test_python_dash_m_and_version():
         text=True,
     )
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and not bad.stdout
+
+
+def test_plot_of_a_trial_that_is_not_finished_exits_2(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "quadratic", *TINY, "--out", str(out), "--no-plot"]) == 0
+    capsys.readouterr()
+    assert main(["plot", str(out), "--trial", "99", "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--trial 99:" in err and "finished: 0, 1" in err
+    assert not (tmp_path / "f").exists()
+    assert main(["plot", str(out), "--trial", "1", "--out", str(tmp_path / "f")]) == 0
+
+
+def _one_line_error(capsys, *fragments):
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for fragment in fragments:
+        assert fragment in err, err
+
+
+def test_a_folder_that_cannot_be_written_is_one_line_exit_1(tmp_path, capsys, monkeypatch):
+    existing = tmp_path / "a_file"
+    existing.write_text("not a folder")
+    assert main(["run", "quadratic", *TINY, "--out", str(existing)]) == 1
+    _one_line_error(capsys, "ladips run: error: ", str(existing))
+    assert main(["run", "quadratic", *TINY, "--out", "/proc/ladips-test/run"]) == 1
+    _one_line_error(capsys, "ladips run: error: /proc/ladips-test")
+
+    import ladips.experiments.plots as plots
+
+    out = tmp_path / "run"
+    assert main(["run", "quadratic", *TINY, "--out", str(out), "--no-plot"]) == 0
+    capsys.readouterr()
+
+    def full(path, data):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(plots, "atomic_write_bytes", full)
+    assert main(["plot", str(out)]) == 1
+    _one_line_error(capsys, "ladips plot: error: ", "figures/best_reward.png", "No space left")
+
+
+def test_a_corrupt_result_file_is_reported_not_recomputed(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "quadratic", *TINY, "--out", str(out), "--no-plot"]) == 0
+    capsys.readouterr()
+    path = out / "trial_000" / "result.npz"
+    path.write_bytes(path.read_bytes()[:300])
+    assert main(["run", "quadratic", *TINY, "--out", str(out), "--no-plot"]) == 1
+    captured = capsys.readouterr()
+    assert "1/2 trials completed" in captured.out
+    assert "trial 0 failed: ResultFileError:" in captured.err and str(path) in captured.err
+    assert "traceback in" in captured.err  # and it is there:
+    assert (
+        "ResultFileError"
+        in json.loads((out / "trial_000" / "status.json").read_text())["traceback"]
+    )
+
+
+def test_a_run_that_learns_nothing_is_warned_about(tmp_path, capsys):
+    """30 rollouts for K = 10 sub-policies: every update is starved, which must not pass silently."""
+    out = tmp_path / "paper"
+    argv = ["reproduce", "reaching", "--trials", "1", "--iterations", "2", "--samples", "30"]
+    argv += ["--tracking", "ideal", "--workers", "1", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert err.count("ladips reproduce: warning: ") == 3, err
+    assert "nothing was learned: every sub-policy update was starved" in err
+    assert "30 samples per iteration are too few for K = 10" in err
+    table = (out / "results.md").read_text()
+    assert table.count("**Note:**") == 3 and "nothing was learned" in table
+    run = ["run", "quadratic", *TINY, "--no-plot"]
+    assert main([*run, "--out", str(tmp_path / "q")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert main([*run, "--samples", "8", "--out", str(tmp_path / "q8")]) == 0
+    assert "ladips run: warning: " in capsys.readouterr().err

@@ -144,3 +144,17 @@ def test_nonfinite_policy_is_validated():
     assert ExperimentConfig(nonfinite="drop").nonfinite == "drop"
     with pytest.raises(ConfigError, match="did you mean 'drop'"):
         ExperimentConfig(nonfinite="dorp")
+
+
+def test_config_changes_name_the_fields_that_differ():
+    from ladips.experiments.config import config_changes
+
+    base = ExperimentConfig(task="quadratic", samples=50)
+    assert config_changes(base, base.replace(samples=60)) == "samples: 50 -> 60"
+    changed = base.replace(params={"alpha": "ln2"}, task_options={"dim_theta": 3})
+    assert config_changes(base.to_dict(), changed) == (
+        "params.alpha: 0 -> 0.693147, task_options.dim_theta: 5 -> 3"
+    )
+    # trials, workers and label change no trial: not differences
+    same = base.replace(trials=9, workers=3, label="x")
+    assert config_changes(base, same) == f"hash {base.trial_hash()}, now {same.trial_hash()}"

@@ -74,3 +74,85 @@ def test_order_of_trials_does_not_matter(toy_config, tmp_path):
     ):
         for key in a.files:
             np.testing.assert_array_equal(a[key], b[key])
+
+
+def _spawn_orphan(tmp_path, watch):
+    """A process that starts a child running ``watch`` (code with the parent pid as ``parent``),
+    prints the child's pid and waits; SIGKILLing it orphans the child."""
+    import subprocess
+    import sys
+
+    child = (
+        "import os, signal, sys, time\n"
+        "from ladips.experiments import executor\n"
+        f"flag = {str(tmp_path / 'terminated')!r}\n"
+        "def handler(*_):\n"
+        "    open(flag, 'w').close()\n"
+        "    os._exit(0)\n"
+        "signal.signal(signal.SIGTERM, handler)\n"
+        "parent = int(sys.argv[1])\n"
+        f"{watch}\n"
+        "open(flag + '.ready', 'w').close()\n"
+        "time.sleep(60)\n"
+    )
+    middle = (
+        "import os, subprocess, sys, time\n"
+        f"subprocess.Popen([sys.executable, '-c', {child!r}, str(os.getpid())])\n"
+        "time.sleep(60)\n"
+    )
+    return subprocess.Popen([sys.executable, "-c", middle])
+
+
+@pytest.mark.parametrize(
+    "watch",
+    [
+        "executor._die_with_parent(parent)",  # prctl(PR_SET_PDEATHSIG) on Linux
+        "import threading\nthreading.Thread(target=executor._watch_parent, args=(parent,)).start()",
+    ],
+    ids=["default", "polling-fallback"],
+)
+def test_a_worker_dies_with_its_parent_even_on_sigkill(tmp_path, watch):
+    """The parent-death watchdog of the workers: the orphan gets SIGTERM."""
+    import time
+
+    middle = _spawn_orphan(tmp_path, watch)
+    try:
+        deadline = time.monotonic() + 30
+        while not (tmp_path / "terminated.ready").exists():
+            assert time.monotonic() < deadline and middle.poll() is None
+            time.sleep(0.01)
+        assert not (tmp_path / "terminated").exists()
+        middle.kill()
+        middle.wait()
+        deadline = time.monotonic() + 10
+        while not (tmp_path / "terminated").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert (tmp_path / "terminated").exists(), "the orphan did not get SIGTERM"
+    finally:
+        if middle.poll() is None:
+            middle.kill()
+            middle.wait()
+
+
+def _sleep_forever():
+    import time
+
+    while True:
+        time.sleep(0.01)
+
+
+def test_terminate_stops_busy_workers_quickly():
+    import time
+
+    executor = LocalProcessExecutor(2)
+    futures = [executor.submit(_sleep_forever) for _ in range(3)]
+    time.sleep(0.5)
+    processes = list(executor._pool._processes.values())
+    start = time.monotonic()
+    executor.terminate(timeout=5)
+    assert time.monotonic() - start < 4
+    assert not any(p.is_alive() for p in processes), [(p, p.exitcode) for p in processes]
+    executor.shutdown()
+    for future in futures:
+        with pytest.raises(BaseException):  # noqa: B017 - cancelled or broken, not a result
+            future.result(timeout=5)

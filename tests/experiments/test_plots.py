@@ -48,3 +48,23 @@ def test_toy_runs_without_trajectories_skip_that_figure(toy_config, tmp_path):
     assert "best_reward.png" in names
     with pytest.raises(ValueError, match="nothing to plot"):
         plot_runs([], tmp_path)
+
+
+def test_trajectories_of_a_trial_index(reaching_runs, tmp_path):
+    """--trial is a trial index (not a count of finished trials) and must be finished in every run."""
+    import shutil
+
+    from matplotlib.figure import Figure
+
+    from ladips.experiments.plots import plot_trajectories
+
+    shutil.rmtree(reaching_runs[0].folder / "trial_000")
+    runs = [load_run(r.folder) for r in reaching_runs]
+    assert runs[0].trials == [1]
+    axes = Figure().subplots(1, 2)
+    assert plot_trajectories(runs, axes, trial=1)
+    assert "\ntrial 1: " in axes[0].get_title() and "\ntrial 1: " in axes[1].get_title()
+    for bad in (0, 2, -1):
+        with pytest.raises(ValueError, match=f"has no finished trial {bad} \\(finished: 1\\)"):
+            plot_runs(runs, tmp_path / "f", trial=bad)
+    assert not (tmp_path / "f").exists()

@@ -68,3 +68,24 @@ def test_run_folder_layout_and_load_run(toy_config, tmp_path):
     assert _temporary_files(tmp_path) == []
     with pytest.raises(KeyError, match="trajectories"):
         run.stack("trajectories")
+
+
+def test_load_run_finds_every_finished_trial_folder(toy_config, tmp_path):
+    run_experiment(toy_config, tmp_path, progress=False)
+    write_trial_result(run_trial(toy_config, 4), trial_folder(tmp_path, 4))
+    assert load_run(tmp_path).trials == [0, 1, 4]
+    other = toy_config.replace(seed=9)
+    write_trial_result(run_trial(other, 5), trial_folder(tmp_path, 5))
+    with pytest.raises(ResultFileError, match=r"trial_005/result\.json: results of another"):
+        load_run(tmp_path)
+
+
+def test_untrained_warning(toy_config, tmp_path):
+    from ladips.experiments.results import untrained_warning
+
+    run_experiment(toy_config, tmp_path / "ok", progress=False)
+    assert untrained_warning(load_run(tmp_path / "ok")) is None
+    run_experiment(toy_config.replace(samples=6), tmp_path / "starved", progress=False)
+    warning = untrained_warning(load_run(tmp_path / "starved"))
+    assert "nothing was learned: every sub-policy update was starved" in warning
+    assert "6 samples per iteration are too few for K = 3" in warning

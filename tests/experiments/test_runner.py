@@ -119,8 +119,9 @@ def test_a_trial_running_in_a_live_process_is_not_taken_over(toy_config, tmp_pat
             "iteration": 1,
         }
         (folder / "status.json").write_text(json.dumps(status))
-        with pytest.raises(RuntimeError, match="being run by process"):
+        with pytest.raises(runner.TrialBusy, match="being run by process"):
             execute_trial(toy_config, 0, tmp_path)
+        assert read_status(folder) == status  # the other process's status is left alone
         status["updated"] = time.time() - 1000  # stale heartbeat: taken over
         (folder / "status.json").write_text(json.dumps(status))
         assert execute_trial(toy_config, 0, tmp_path)["state"] == "completed"
@@ -129,87 +130,156 @@ def test_a_trial_running_in_a_live_process_is_not_taken_over(toy_config, tmp_pat
         sleeper.wait()
 
 
-def test_sigkill_then_resume_gives_the_same_result_files(tmp_path):
-    """A run killed with SIGKILL in the middle resumes to byte-identical results."""
-    args = [
+def _cli(out, *, iterations, trials, workers):
+    """`ladips run` of a small quadratic experiment into ``out``."""
+    return [
         sys.executable,
         "-m",
         "ladips",
         "run",
         "quadratic",
         "--iterations",
-        "60",
+        str(iterations),
         "--samples",
         "40",
         "--components",
         "2",
         "--trials",
-        "1",
+        str(trials),
         "--workers",
-        "1",
+        str(workers),
         "--no-plot",
         "--no-progress",
+        "--out",
+        str(out),
     ]
-    subprocess.run([*args, "--out", str(tmp_path / "straight")], check=True, capture_output=True)
-    proc = subprocess.Popen(
-        [*args, "--out", str(tmp_path / "killed")],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    checkpoint = trial_folder(tmp_path / "killed", 0) / "checkpoint.pkl"
-    deadline = time.monotonic() + 60
-    while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
+
+
+def _checkpointed_iteration(out, index):
+    """The iteration of trial ``index``'s checkpoint (0 if it has none yet)."""
+    if not (out / "run.json").exists():
+        return 0
+    state = load_checkpoint(trial_folder(out, index), _config_of(out), index)
+    return 0 if state is None else state.iteration
+
+
+def _wait_for_iteration(proc, out, trials, iteration, timeout=60.0):
+    """Wait until every trial's checkpoint is at ``iteration`` or later."""
+    deadline = time.monotonic() + timeout
+    while any(_checkpointed_iteration(out, i) < iteration for i in range(trials)):
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        assert time.monotonic() < deadline, "the run did not reach the interruption point"
         time.sleep(0.01)
-    time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    subprocess.run([*args, "--out", str(tmp_path / "killed")], check=True, capture_output=True)
-    a = trial_folder(tmp_path / "straight", 0) / "result.npz"
-    b = trial_folder(tmp_path / "killed", 0) / "result.npz"
-    assert a.read_bytes() == b.read_bytes()
-    with np.load(b) as data:
-        assert data["mean_reward"].shape == (60,)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_sigterm_and_ctrl_c_mark_the_trial_interrupted(tmp_path, sig):
-    out = tmp_path / "run"
+def _gone(pid):
+    """Whether process ``pid`` has ended (a zombie waiting to be reaped counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+    except OSError:  # pragma: no cover - no /proc: ask the kernel
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        return False
+
+
+def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60):
+    """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded), check
+    that its trial processes ended, resume it, and check that the result files are byte-identical to an uninterrupted run's. Returns the
+    interrupted run's stderr and the statuses of its trials."""
+    out = tmp_path / "interrupted"
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "ladips",
-            "run",
-            "quadratic",
-            "--iterations",
-            "100000",
-            "--samples",
-            "40",
-            "--components",
-            "2",
-            "--trials",
-            "1",
-            "--workers",
-            "1",
-            "--no-plot",
-            "--out",
-            str(out),
-        ],
+        _cli(out, iterations=iterations, trials=trials, workers=workers),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
     )
-    checkpoint = trial_folder(out, 0) / "checkpoint.pkl"
-    deadline = time.monotonic() + 60
-    while not checkpoint.exists() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=30)
+    try:
+        target = int(np.random.default_rng(seed).integers(3, iterations // 3))
+        _wait_for_iteration(proc, out, trials, target)
+        pids = [read_status(trial_folder(out, i))["pid"] for i in range(trials)]
+        proc.send_signal(sig)
+        start = time.monotonic()
+        _, err = proc.communicate(timeout=30)
+        assert time.monotonic() - start < 10, "the run took too long to stop"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    deadline = time.monotonic() + 10
+    while not all(_gone(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert all(_gone(pid) for pid in pids), "a trial's process outlived the run"
+    statuses = [read_status(trial_folder(out, i)) for i in range(trials)]
+    stopped = [_checkpointed_iteration(out, i) for i in range(trials)]
+    assert all(target <= n < iterations for n in stopped), (target, stopped)
+    config = _config_of(out)
+    # resumed in this process (faster than another `ladips run`; the same code)
+    rerun = run_experiment(config.replace(workers=1), out, progress=False)
+    assert rerun.completed == list(range(trials)) and not rerun.failed
+    for index in range(trials):
+        execute_trial(config, index, tmp_path / "straight")
+        a = trial_folder(tmp_path / "straight", index) / "result.npz"
+        b = trial_folder(out, index) / "result.npz"
+        assert a.read_bytes() == b.read_bytes()
+        assert (trial_folder(out, index) / "result.json").exists()
+    with np.load(trial_folder(out, 0) / "result.npz") as data:
+        assert data["mean_reward"].shape == (iterations,)
+    return err, statuses
+
+
+def test_sigkill_then_resume_gives_the_same_result_files(tmp_path):
+    """A run killed with SIGKILL at a random iteration resumes to byte-identical results."""
+    _interrupt_and_resume(tmp_path, signal.SIGKILL, workers=1, trials=1, seed=3)
+
+
+def test_sigkill_of_the_main_process_ends_its_workers_and_resumes(tmp_path):
+    """SIGKILL of the main process of a `--workers 2` run: the workers die with it (their trials
+    marked interrupted), and the rerun resumes them to byte-identical results."""
+    _, statuses = _interrupt_and_resume(tmp_path, signal.SIGKILL, workers=2, trials=2, seed=4)
+    assert [s["state"] for s in statuses] == ["interrupted", "interrupted"]
+
+
+def test_sigint_to_the_main_process_stops_the_workers_and_resumes(tmp_path):
+    """`kill -INT <main pid>` of a `--workers 2` run: the workers stop at once, the trials are marked
+    interrupted (not completed) and resume bit-identically."""
+    err, statuses = _interrupt_and_resume(tmp_path, signal.SIGINT, workers=2, trials=2, seed=5)
+    assert "interrupted; run the same command again to resume" in err and "Traceback" not in err
+    assert [s["state"] for s in statuses] == ["interrupted", "interrupted"]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_and_ctrl_c_mark_the_trial_interrupted(tmp_path, sig, workers):
+    """The signal goes to the main process only; with worker processes it must stop them too."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        _cli(out, iterations=100000, trials=workers, workers=workers),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_for_iteration(proc, out, workers, 1)
+        proc.send_signal(sig)
+        start = time.monotonic()
+        _, err = proc.communicate(timeout=30)
+        assert time.monotonic() - start < 10, "the run took too long to stop"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     assert proc.returncode == (143 if sig == signal.SIGTERM else 130)
     assert "interrupted; run the same command again to resume" in err
-    status = read_status(trial_folder(out, 0))
-    assert status["state"] == "interrupted"
-    assert load_checkpoint(trial_folder(out, 0), _config_of(out), 0).iteration >= 1
+    assert "Traceback" not in err, err
+    for index in range(workers):
+        status = read_status(trial_folder(out, index))
+        assert status["state"] == "interrupted"
+        assert _checkpointed_iteration(out, index) >= 1
 
 
 def _config_of(run_folder):
@@ -279,3 +349,85 @@ def test_kill_storm(tmp_path):
 def test_kill_storm_short(tmp_path):
     """The default suite's shortened kill storm: 3 SIGKILLs at random moments."""
     _kill_storm(tmp_path, kills=3, seed=2)
+
+
+def test_restart_deletes_only_the_files_of_a_run_folder(toy_config, tmp_path):
+    """--restart never touches a folder that is not a run folder, and in a run folder removes only
+    the trial_NNN folders and the package's figures."""
+    own = tmp_path / "photos"
+    for name in ("figures/holiday.png", "trial_photos/a.jpg", "trial_001/notes.txt"):
+        (own / name).parent.mkdir(parents=True, exist_ok=True)
+        (own / name).write_text("mine")
+    assert run_experiment(toy_config, own, progress=False, restart=True).completed == [0, 1]
+    for name in ("figures/holiday.png", "trial_photos/a.jpg", "trial_001/notes.txt"):
+        assert (own / name).read_text() == "mine"
+
+    run = tmp_path / "run"
+    run_experiment(toy_config, run, progress=False)
+    (run / "figures").mkdir()
+    for name in ("figures/best_reward.png", "figures/mine.txt", "trial_photos/a.jpg"):
+        (run / name).parent.mkdir(parents=True, exist_ok=True)
+        (run / name).write_text("x")
+    before = (trial_folder(run, 0) / "result.json").stat().st_mtime_ns
+    run_experiment(toy_config.replace(seed=1), run, progress=False, restart=True)
+    assert not (run / "figures" / "best_reward.png").exists()
+    assert (run / "figures" / "mine.txt").exists() and (run / "trial_photos" / "a.jpg").exists()
+    assert (trial_folder(run, 0) / "result.json").stat().st_mtime_ns != before
+
+
+def test_a_truncated_result_file_is_an_error_not_a_completed_trial(toy_config, tmp_path):
+    run_experiment(toy_config, tmp_path, progress=False)
+    path = trial_folder(tmp_path, 1) / "result.npz"
+    damaged = path.read_bytes()[:200]
+    path.write_bytes(damaged)
+    with pytest.raises(ResultFileError, match=r"trial_001/result\.npz: truncated or corrupt"):
+        execute_trial(toy_config, 1, tmp_path)
+    outcome = run_experiment(toy_config, tmp_path, progress=False)
+    assert outcome.completed == [0] and "result.npz: truncated or corrupt" in outcome.failed[1]
+    assert path.read_bytes() == damaged  # never recomputed over
+    status = read_status(trial_folder(tmp_path, 1))
+    assert status["state"] == "failed" and "result.npz" in status["traceback"]
+
+
+def test_an_error_while_resuming_marks_the_trial_failed(toy_config, tmp_path, monkeypatch):
+    _interrupt_at(monkeypatch, 1)
+    with pytest.raises(KeyboardInterrupt):
+        execute_trial(toy_config, 0, tmp_path)
+    monkeypatch.undo()
+    path = trial_folder(tmp_path, 0) / "checkpoint.pkl"
+    path.write_bytes(path.read_bytes()[:100])
+    outcome = run_experiment(toy_config, tmp_path, progress=False)
+    assert "checkpoint.pkl: truncated or corrupt" in outcome.failed[0]
+    status = read_status(trial_folder(tmp_path, 0))
+    assert status["state"] == "failed" and "ResultFileError" in status["traceback"]
+    assert path.stat().st_size == 100  # the damaged checkpoint is left for inspection
+
+
+def test_a_changed_option_is_named_in_the_refusal(toy_config, tmp_path, monkeypatch):
+    _interrupt_at(monkeypatch, 1)
+    with pytest.raises(KeyboardInterrupt):
+        execute_trial(toy_config, 0, tmp_path)
+    monkeypatch.undo()
+    with pytest.raises(CheckpointMismatch, match=r"\(samples: 40 -> 41\)"):
+        execute_trial(toy_config.replace(samples=41), 0, tmp_path)
+    run_experiment(toy_config, tmp_path / "run", progress=False)
+    changed = toy_config.replace(samples=50, params={"xi": 0.5})
+    with pytest.raises(CheckpointMismatch, match=r"\(params\.xi: 1 -> 0\.5, samples: 40 -> 50\)"):
+        run_experiment(changed, tmp_path / "run", progress=False)
+
+
+def test_a_rerun_with_fewer_trials_hides_no_finished_trial(toy_config, tmp_path):
+    from ladips.experiments import load_run
+
+    run_experiment(toy_config.replace(trials=3), tmp_path, progress=False)
+    assert run_experiment(toy_config, tmp_path, progress=False).completed == [0, 1]
+    assert load_run(tmp_path).trials == [0, 1, 2]
+    assert _config_of(tmp_path).trials == 3
+
+
+@pytest.mark.parametrize("every", [0, -1, 1.5])
+def test_checkpoint_every_must_be_a_positive_integer(toy_config, tmp_path, every):
+    with pytest.raises(ValueError, match="checkpoint_every must be"):
+        run_experiment(toy_config, tmp_path, progress=False, checkpoint_every=every)
+    with pytest.raises(ValueError, match="checkpoint_every must be"):
+        execute_trial(toy_config, 0, tmp_path, checkpoint_every=every)

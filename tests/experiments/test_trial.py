@@ -127,3 +127,19 @@ def test_nonfinite_rewards_raise_by_default_or_are_dropped(toy_config, nan_task)
     result = run_trial(toy_config.replace(nonfinite="drop"), 0)
     np.testing.assert_array_equal(result.arrays["tell_dropped"], [1, 1, 1])
     assert np.all(np.isfinite(result.arrays["policy_A"]))
+
+
+def test_updated_sub_policies_are_counted(toy_config):
+    """n_updated: sub-policies an update changed (neither starved nor failed)."""
+    from ladips.experiments.trial import _updated
+
+    trained = run_trial(toy_config, 0).arrays
+    K = toy_config.components
+    np.testing.assert_array_equal(trained["n_updated"], K - trained["n_starved"])
+    assert trained["n_updated"].max() > 0
+    starved = run_trial(toy_config.replace(samples=6), 0).arrays
+    assert np.all(starved["n_updated"] == 0) and np.all(starved["n_starved"] == K)
+    both = {"sub_starved": np.array([True, False, False]), "sub_failed": np.array([0, 1, 0], bool)}
+    assert _updated(both, 3) == 1
+    assert _updated({"starved": np.array([True, False]), "failed": False}, 2) == 1
+    assert _updated({"starved": np.array([False, False]), "failed": True}, 2) == 0

@@ -6,14 +6,17 @@
     ladips plot runs/hireps runs/ladips_ln9.9 --out figures
     ladips reproduce reaching --out runs/paper
 
-Exit status: 0 on success, 1 if a trial failed (its folder's ``status.json`` holds the traceback),
-2 for a bad argument or configuration (one line on stderr, no traceback), 130 on Ctrl-C and 143 on
-SIGTERM (the trials are marked interrupted; rerun the same command to resume).
+Exit status: 0 on success, 1 if a trial failed (its folder's ``status.json`` holds the traceback) or
+a file could not be read or written (one line on stderr), 2 for a bad argument or configuration (one
+line on stderr, no traceback; a mistyped option gets the closest one suggested), 130 on Ctrl-C and
+143 on SIGTERM (the trials are marked interrupted; rerun the same command to resume).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import difflib
 import re
 import shlex
 import sys
@@ -59,8 +62,35 @@ class UsageError(Exception):
 _INVALID_CHOICE = re.compile(r"invalid choice: '([^']*)' \(choose from ([^)]*)\)")
 
 
+def _option_hint(unknown: Sequence[str], parser: argparse.ArgumentParser) -> str:
+    """`` (did you mean --iterations?)`` for the mistyped options among ``unknown``, else ""."""
+    valid = [s for action in parser._actions for s in action.option_strings if s.startswith("--")]
+    hints = []
+    for word in unknown:
+        if word.startswith("--"):
+            close = difflib.get_close_matches(word.split("=", 1)[0], valid, n=1, cutoff=0.6)
+            hints += close
+    return f" (did you mean {', '.join(dict.fromkeys(hints))}?)" if hints else ""
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (``ladips run: error: ...``) and exit status 2."""
+    """argparse with one-line errors (``ladips run: error: ...``) and exit status 2; unknown options
+    are reported by the sub-command they were given to, with the closest valid option suggested."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        self.commands: dict[str, argparse.ArgumentParser] = {}
+
+    def parse_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> argparse.Namespace:
+        parsed, unknown = self.parse_known_args(args, namespace)
+        if unknown:
+            parser = self.commands.get(getattr(parsed, "command", None), self)
+            parser.error(
+                f"unrecognized arguments: {' '.join(unknown)}{_option_hint(unknown, parser)}"
+            )
+        return parsed
 
     def error(self, message: str) -> NoReturn:
         choice = _INVALID_CHOICE.search(message)
@@ -77,6 +107,20 @@ def _int(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    return value
+
+
+def _positive(text: str) -> int:
+    value = _int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be ≥ 1, got {value}")
+    return value
+
+
+def _index(text: str) -> int:
+    value = _int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a trial index ≥ 0, got {value}")
     return value
 
 
@@ -122,7 +166,7 @@ def _add_execution(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--checkpoint-every",
-        type=_int,
+        type=_positive,
         default=1,
         metavar="N",
         help="checkpoint every N iterations (default 1)",
@@ -175,9 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plot.add_argument(
         "--trial",
-        type=_int,
-        default=0,
-        help="which finished trial's final policy the trajectory figure shows",
+        type=_index,
+        help="index of the trial whose final policy the trajectory figure shows "
+        "(default: each run's first finished trial)",
     )
 
     rep = sub.add_parser(
@@ -190,6 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_budget(rep, full=False)
     rep.add_argument("--out", type=Path, help="output folder (default runs/reproduce_<task>)")
     _add_execution(rep)
+    parser.commands.update(run=run, plot=plot, reproduce=rep)
     return parser
 
 
@@ -231,6 +276,19 @@ def _task_options(args: argparse.Namespace) -> dict[str, str]:
     return {"tracking": args.tracking}
 
 
+def _failure_line(prog: str, folder: Path, index: int, message: str) -> str:
+    """``<prog>: trial N failed: ...``, pointing to the traceback when the status file holds one."""
+    from ..experiments.checkpoint import read_status
+    from ..experiments.results import trial_folder
+
+    where = trial_folder(folder, index)
+    status = None
+    with contextlib.suppress(Exception):
+        status = read_status(where)
+    hint = f" (traceback in {where}/status.json)" if status and "traceback" in status else ""
+    return f"{prog}: trial {index} failed: {message}{hint}"
+
+
 def _report(outcomes: list, prog: str) -> int:
     status = 0
     for outcome in outcomes:
@@ -240,18 +298,19 @@ def _report(outcomes: list, prog: str) -> int:
             f"in {outcome.folder}"
         )
         for index, message in sorted(outcome.failed.items()):
-            print(
-                f"{prog}: trial {index} failed: {message} (traceback in "
-                f"{outcome.folder}/trial_{index:03d}/status.json)",
-                file=sys.stderr,
-            )
+            print(_failure_line(prog, outcome.folder, index, message), file=sys.stderr)
             status = 1
     return status
 
 
+def _warn(prog: str, warnings: Sequence[str]) -> None:
+    for warning in warnings:
+        print(f"{prog}: warning: {warning}", file=sys.stderr)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from ..experiments.plots import plot_runs
-    from ..experiments.results import load_run
+    from ..experiments.results import load_run, untrained_warning
     from ..experiments.runner import run_experiment
 
     config = _config_from_args(args)
@@ -264,9 +323,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
     )
     status = _report([outcome], "ladips run")
-    if outcome.completed and not args.no_plot:
-        for path in plot_runs([load_run(out)], out / "figures"):
-            print(path)
+    if outcome.completed:
+        run = load_run(out)
+        _warn("ladips run", [w for w in [untrained_warning(run)] if w is not None])
+        if not args.no_plot:
+            for path in plot_runs([run], out / "figures"):
+                print(path)
     return status
 
 
@@ -281,7 +343,7 @@ def _common_parent(folders: Sequence[Path]) -> Path:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from ..experiments.plots import plot_runs
+    from ..experiments.plots import check_trial, plot_runs
     from ..experiments.results import load_run
 
     for folder in args.folders:
@@ -294,6 +356,10 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         out = args.folders[0] / "figures"
     else:
         out = _common_parent(args.folders) / "figures"
+    try:
+        check_trial(runs, args.trial)
+    except ValueError as err:
+        raise UsageError(f"--trial {args.trial}: {str(err).removeprefix('trial: ')}") from None
     for path in plot_runs(runs, out, trial=args.trial):
         print(path)
     return 0
@@ -322,12 +388,21 @@ def _cmd_reproduce(args: argparse.Namespace, argv: Sequence[str]) -> int:
         **overrides,
     )
     status = _report(result.outcomes, "ladips reproduce")
+    _warn("ladips reproduce", result.warnings)
     for path in result.figures:
         print(path)
     if result.table is not None:
         print(result.table)
         print(result.table.read_text(encoding="utf-8"))
     return status
+
+
+def _os_error(err: OSError) -> str:
+    """``<file>: <reason>`` of an OSError (its text if it names no file)."""
+    if err.filename is None or not err.strerror:
+        return str(err)
+    target = f" -> {err.filename2}" if err.filename2 is not None else ""
+    return f"{err.filename}{target}: {err.strerror}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -352,6 +427,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except (ResultFileError, ImportError) as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:  # a folder that cannot be made, a full disk, ...
+        print(f"{prog}: error: {_os_error(err)}", file=sys.stderr)
         return 1
     except (KeyboardInterrupt, TrialInterrupted) as err:
         print(f"{prog}: interrupted; run the same command again to resume", file=sys.stderr)

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from .._io import atomic_write_bytes, atomic_write_json
-from .config import ExperimentConfig
+from .config import ExperimentConfig, config_changes
 from .results import ResultFileError, read_json
 from .trial import TrialState
 
@@ -83,9 +83,14 @@ def load_checkpoint(
     except Exception as err:  # any unpickling failure means a damaged file
         raise ResultFileError(f"{path}: truncated or corrupt checkpoint ({err!r})") from None
     if header.get("trial_hash") != config.trial_hash() or header.get("index") != index:
+        if header.get("trial_hash") == config.trial_hash():
+            changes = f"trial {header.get('index')}, now {index}"
+        elif isinstance(state, TrialState):
+            changes = config_changes(state.config, config)
+        else:
+            changes = f"hash {header.get('trial_hash')}, now {config.trial_hash()}"
         raise CheckpointMismatch(
-            f"{path}: written for another configuration (hash {header.get('trial_hash')}, trial "
-            f"{header.get('index')}; now {config.trial_hash()}, trial {index}); "
+            f"{path}: written for another configuration ({changes}); "
             "use --restart to discard it or another --out folder"
         )
     if header.get("version") != _version():

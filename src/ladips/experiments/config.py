@@ -36,11 +36,15 @@ __all__ = [
     "ConfigError",
     "ExperimentConfig",
     "TaskSpec",
+    "config_changes",
     "parse_alpha",
     "suggest",
 ]
 
 _FORMAT = "ladips.ExperimentConfig/1"
+
+_NOT_HASHED = ("trials", "workers", "label")
+"""Fields that change neither any trial's numbers nor which seed a trial gets."""
 
 
 class ConfigError(ValueError):
@@ -438,7 +442,49 @@ class ExperimentConfig:
         machine.
         """
         data = self.to_dict()
-        for name in ("trials", "workers", "label"):
+        for name in _NOT_HASHED:
             data.pop(name)
         text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _show(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return "unset" if value is None else repr(value) if isinstance(value, str) else str(value)
+
+
+def config_changes(old: Mapping[str, Any] | ExperimentConfig, new: ExperimentConfig) -> str:
+    """The fields of the trial hash in which ``old`` and ``new`` differ, e.g. ``"samples: 50 -> 60,
+    params.alpha: 0 -> 2.29253"`` (``old``: a configuration or its :meth:`~ExperimentConfig.to_dict`,
+    perhaps of another ladips version); the two hashes if no field differs.
+
+    >>> a = ExperimentConfig(task="quadratic", samples=50)
+    >>> config_changes(a, a.replace(samples=60, params={"xi": 2.0}))
+    'params.xi: 1 -> 2, samples: 50 -> 60'
+    """
+    before = _flatten(old.to_dict() if isinstance(old, ExperimentConfig) else old)
+    after = _flatten(new.to_dict())
+    changed = [
+        f"{key}: {_show(before.get(key))} -> {_show(after.get(key))}"
+        for key in sorted(set(before) | set(after))
+        if key.split(".")[0] not in _NOT_HASHED and before.get(key) != after.get(key)
+    ]
+    if changed:
+        return ", ".join(changed)
+    try:
+        old_config = old if isinstance(old, ExperimentConfig) else ExperimentConfig.from_dict(old)
+        old_hash = old_config.trial_hash()
+    except (ConfigError, TypeError):
+        old_hash = "?"
+    return f"hash {old_hash}, now {new.trial_hash()}"

@@ -8,14 +8,25 @@
 A later backend (e.g. Ray) is a drop-in: an object whose ``submit`` returns something with ``done()``
 and ``result()``. Results never depend on the executor: each trial seeds itself from (seed, index)
 and runs single-threaded (:func:`single_threaded`).
+
+Signals: a worker ignores SIGINT and turns SIGTERM into :class:`TrialInterrupted` inside a trial, so
+the parent alone decides when to stop — on Ctrl-C or SIGTERM it calls
+:meth:`LocalProcessExecutor.terminate`, which sends SIGTERM to every worker (their trials mark
+themselves interrupted) and waits for them. A worker also dies with its parent, even when the parent
+is killed with SIGKILL: on Linux the kernel sends it SIGTERM (``prctl(PR_SET_PDEATHSIG)``), elsewhere
+a watchdog thread polls ``os.getppid()``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing
 import os
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any, Protocol
@@ -27,9 +38,44 @@ __all__ = [
     "JobFuture",
     "LocalProcessExecutor",
     "SequentialExecutor",
+    "TrialInterrupted",
     "make_executor",
+    "sigterm_raises",
     "single_threaded",
 ]
+
+TERMINATE_TIMEOUT = 10.0
+"""Seconds :meth:`LocalProcessExecutor.terminate` gives the workers to mark their trials interrupted
+before it kills them."""
+
+WATCHDOG_PERIOD = 0.5
+"""Seconds between two checks of the parent by a worker's watchdog thread (where there is no prctl)."""
+
+
+class TrialInterrupted(BaseException):
+    """Raised inside a trial on SIGTERM (like KeyboardInterrupt on Ctrl-C)."""
+
+
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """Turn the first SIGTERM into :class:`TrialInterrupted` while the block runs (main thread only);
+    later ones are ignored, so that the clean-up after the first (marking the trials interrupted,
+    stopping the workers) is not cut short. SIGKILL still ends the process."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    fired = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        if not fired.is_set():
+            fired.set()
+            raise TrialInterrupted(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class JobFuture(Protocol):
@@ -97,9 +143,65 @@ class SequentialExecutor:
         """Nothing to release."""
 
 
-def _init_worker() -> None:
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _kernel_kills_orphans() -> bool:
+    """Ask Linux to send this process SIGTERM when its parent dies; False where that is unavailable.
+
+    The kernel fires when the *thread* that started this process exits: the pool starts its workers
+    from the thread that submits (the runner's main thread, which lives as long as the process).
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int) -> None:
+    """Poll the parent; once it is gone, SIGTERM this process (and exit if that does not end it)."""
+    while os.getppid() == parent:
+        time.sleep(WATCHDOG_PERIOD)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(TERMINATE_TIMEOUT)
+    os._exit(128 + int(signal.SIGTERM))
+
+
+def _die_with_parent(parent: int) -> None:
+    """Make this worker end when process ``parent`` ends, however it ends (even SIGKILL)."""
+    if not _kernel_kills_orphans():
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    elif os.getppid() != parent:  # the parent died before prctl: the kernel will not tell us
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _init_worker(parent: int) -> None:
+    """Initialiser of a worker: one thread for BLAS and numba, signals left to the parent."""
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     threadpool_limits(limits=1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent terminates the workers
+    _die_with_parent(parent)
+
+
+_STOPPING = threading.Event()  # this worker was interrupted: it starts no further job
+
+
+def _run_job(parent: int, fn: Callable[..., Any], *args: Any) -> Any:
+    """Run ``fn(*args)`` in a worker; after an interruption, start no other job (and, if the parent
+    is gone, exit: nobody is left to collect the result)."""
+    if _STOPPING.is_set():
+        raise TrialInterrupted("this worker was interrupted; it starts no further job")
+    try:
+        return fn(*args)
+    except BaseException as err:
+        if not isinstance(err, Exception):
+            _STOPPING.set()
+            if os.getppid() != parent:
+                os._exit(128 + int(signal.SIGTERM))
+        raise
 
 
 class LocalProcessExecutor:
@@ -119,22 +221,38 @@ class LocalProcessExecutor:
             max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
+            initargs=(os.getpid(),),
         )
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         """Run ``fn(*args)`` in a worker process (``fn`` and ``args`` must pickle)."""
-        return self._pool.submit(fn, *args)
+        return self._pool.submit(_run_job, os.getpid(), fn, *args)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         """Stop the workers."""
         self._pool.shutdown(wait=wait, cancel_futures=cancel_futures)
 
-    def terminate(self) -> None:
-        """Send SIGTERM to every worker (their trials mark themselves interrupted) and stop."""
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        for process in list(getattr(self._pool, "_processes", {}).values()):
+    def terminate(self, timeout: float = TERMINATE_TIMEOUT) -> None:
+        """Send SIGTERM to every worker (their trials mark themselves interrupted), wait up to
+        ``timeout`` seconds for them to end, kill those still alive, and stop the pool."""
+        # copied first: shutdown() drops the pool's table of processes
+        processes = list((getattr(self._pool, "_processes", None) or {}).values())
+        manager = getattr(self._pool, "_executor_manager_thread", None)
+        for process in processes:
             if process.is_alive():
                 process.terminate()
+        # the interrupted workers start no other job (_run_job); the pool's manager thread then
+        # sends them the sentinel that ends them
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        deadline = time.monotonic() + timeout
+        for process in processes:
+            process.join(max(0.0, deadline - time.monotonic()))
+        for process in processes:
+            if process.is_alive():
+                process.kill()
+                process.join()
+        if manager is not None:  # it reaps the workers too: wait until it is done with them
+            manager.join(timeout)
 
     def __enter__(self) -> LocalProcessExecutor:
         return self

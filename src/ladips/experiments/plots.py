@@ -25,7 +25,17 @@ from .._io import atomic_write_bytes
 from .results import RunResults
 from .stats import bootstrap_mean
 
-__all__ = ["CURVES", "plot_curve", "plot_runs", "plot_trajectories", "save_figure"]
+__all__ = [
+    "CURVES",
+    "FIGURES",
+    "FORMATS",
+    "check_trial",
+    "figure_paths",
+    "plot_curve",
+    "plot_runs",
+    "plot_trajectories",
+    "save_figure",
+]
 
 CURVES = {
     "best_reward": ("best sub-policy reward", "log-negative"),
@@ -34,6 +44,17 @@ CURVES = {
     "active": ("active sub-policies (mean gating ≥ 0.01)", "linear"),
 }
 """Curve key -> (axis label, scale) of :func:`plot_runs`."""
+
+FIGURES = ("trajectories", *CURVES)
+"""The stems of the figures :func:`plot_runs` may write."""
+
+FORMATS = ("png", "svg")
+"""The formats every figure is saved in."""
+
+
+def figure_paths(out: str | os.PathLike) -> list[Path]:
+    """Every file :func:`plot_runs` may write into folder ``out`` (whether it exists or not)."""
+    return [Path(out) / f"{stem}.{fmt}" for stem in FIGURES for fmt in FORMATS]
 
 
 def _figure(width: float = 6.0, height: float = 4.0) -> Any:
@@ -47,7 +68,7 @@ def _figure(width: float = 6.0, height: float = 4.0) -> Any:
 
 
 def save_figure(
-    fig: object, stem: str | os.PathLike, formats: Sequence[str] = ("png", "svg")
+    fig: object, stem: str | os.PathLike, formats: Sequence[str] = FORMATS
 ) -> list[Path]:
     """Save ``fig`` as ``stem.png`` and ``stem.svg`` (atomically); return the paths."""
     paths = []
@@ -115,21 +136,47 @@ def plot_curve(
     return True
 
 
-def plot_trajectories(runs: Sequence[RunResults], ax_row: Sequence[object], trial: int = 0) -> bool:
+def _trial_position(run: RunResults, trial: int | None) -> int:
+    """Position in ``run.arrays`` of trial index ``trial`` (None: the first finished trial)."""
+    if trial is None:
+        return 0
+    if trial not in run.trials:
+        finished = ", ".join(map(str, run.trials)) or "none"
+        raise ValueError(
+            f"trial: {run.folder} has no finished trial {trial} (finished: {finished})"
+        )
+    return run.trials.index(trial)
+
+
+def check_trial(runs: Sequence[RunResults], trial: int | None) -> None:
+    """Raise ValueError unless trial index ``trial`` (None: any) is finished in every run."""
+    for run in runs:
+        _trial_position(run, trial)
+
+
+def plot_trajectories(
+    runs: Sequence[RunResults], ax_row: Sequence[object], trial: int | None = None
+) -> bool:
     """Paper Fig. 2 left, one panel per run: arm at its start pose, reaching points (via points
     black, final point red, circles of 0.1 m), mean end-effector path of each active sub-policy of
-    the final policy of the ``trial``-th finished trial (one colour per sub-policy, same axes in every
-    panel).
+    the final policy of trial ``trial`` (its index; default: each run's first finished trial; one
+    colour per sub-policy, same axes in every panel).
 
     Returns False (and draws nothing) if the runs did not store trajectories.
+
+    Raises
+    ------
+    ValueError
+        If trial ``trial`` is not finished in every run.
     """
+    check_trial(runs, trial)
     if not all(run.has("trajectories") for run in runs):
         return False
     from matplotlib.patches import Circle
 
     extent = []
     for ax, run in zip(ax_row, runs, strict=True):
-        k = min(trial, len(run.arrays) - 1)
+        k = _trial_position(run, trial)
         arrays = run.arrays[k]
         if "scene_arm" in arrays:
             arm = arrays["scene_arm"]
@@ -166,14 +213,18 @@ def plot_trajectories(runs: Sequence[RunResults], ax_row: Sequence[object], tria
     return True
 
 
-def plot_runs(runs: Sequence[RunResults], out: str | os.PathLike, *, trial: int = 0) -> list[Path]:
+def plot_runs(
+    runs: Sequence[RunResults], out: str | os.PathLike, *, trial: int | None = None
+) -> list[Path]:
     """Write every figure of ``runs`` into folder ``out``; return the written paths.
 
-    Figures: ``trajectories`` (if the task stores them) and one per curve of :data:`CURVES` that the
-    runs have (``best_reward``, ``diversity``, ``mean_reward``, ``active``), each as PNG and SVG.
+    Figures: ``trajectories`` (if the task stores them; of trial index ``trial``, default each run's
+    first finished trial) and one per curve of :data:`CURVES` that the runs have (``best_reward``,
+    ``diversity``, ``mean_reward``, ``active``), each as PNG and SVG.
     """
     if not runs:
         raise ValueError("runs: nothing to plot")
+    check_trial(runs, trial)
     out = Path(out)
     written: list[Path] = []
     fig = _figure(3.5 * len(runs), 4.5)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,7 @@ import numpy as np
 from .._io import atomic_write_text
 from .config import ExperimentConfig
 from .plots import plot_runs
-from .results import RunResults, load_run
+from .results import RunResults, load_run, untrained_warning
 from .runner import ExperimentOutcome, run_experiments
 from .stats import bootstrap_mean
 
@@ -112,11 +112,14 @@ def results_table(runs: list[RunResults], *, rng: np.random.Generator | None = N
 
 @dataclass
 class ReproduceResult:
-    """Outcome of :func:`reproduce`: per-configuration outcomes, written figures and table path."""
+    """Outcome of :func:`reproduce`: per-configuration outcomes, written figures, table path and
+    warnings (configurations that learned nothing, see
+    :func:`~ladips.experiments.results.untrained_warning`; also noted in the table)."""
 
     outcomes: list[ExperimentOutcome]
     figures: list[Path]
     table: Path | None
+    warnings: list[str] = field(default_factory=list)
 
 
 def reproduce(
@@ -164,6 +167,8 @@ def reproduce(
         f"K = {budget.components}, seed {budget.seed}; final iteration, mean over trials "
         "[95% bootstrap interval].\n\n"
     )
+    warnings = [w for w in map(untrained_warning, runs) if w is not None]
+    notes = "".join(f"\n**Note:** {w}\n" for w in warnings)
     table = out / "results.md"
-    atomic_write_text(table, header + results_table(runs))
-    return ReproduceResult(outcomes, figures, table)
+    atomic_write_text(table, header + results_table(runs) + notes)
+    return ReproduceResult(outcomes, figures, table, warnings)

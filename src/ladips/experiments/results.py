@@ -43,6 +43,7 @@ __all__ = [
     "package_versions",
     "read_json",
     "trial_folder",
+    "untrained_warning",
     "write_run_info",
     "write_trial_result",
 ]
@@ -177,7 +178,8 @@ class RunResults:
     folder : Path
     config : ExperimentConfig
     trials : list of int
-        Indices of the finished trials, ascending.
+        Indices of the finished trials, ascending (every ``trial_NNN`` folder with results, also
+        beyond the configuration's ``trials``).
     arrays : list of dict
         Each finished trial's arrays (same order as ``trials``).
     meta : list of dict
@@ -222,13 +224,33 @@ def load_run(folder: str | os.PathLike, *, require: bool = True) -> RunResults:
     except (KeyError, ValueError, TypeError) as err:
         raise ResultFileError(f"{folder / RUN_JSON}: invalid configuration ({err})") from None
     trials, arrays, metas = [], [], []
-    for index in range(config.trials):
-        sub = trial_folder(folder, index)
-        if (sub / RESULT_JSON).exists():
-            a, m = load_trial(sub)
-            trials.append(index)
-            arrays.append(a)
-            metas.append(m)
+    for sub in sorted(folder.glob("trial_[0-9][0-9][0-9]")):
+        if not (sub / RESULT_JSON).exists():
+            continue
+        a, m = load_trial(sub)
+        if m.get("trial_hash") != info.get("trial_hash"):
+            raise ResultFileError(
+                f"{sub / RESULT_JSON}: results of another configuration than {folder / RUN_JSON}"
+            )
+        trials.append(int(sub.name.removeprefix("trial_")))
+        arrays.append(a)
+        metas.append(m)
     if require and not trials:
         raise ResultFileError(f"{folder}: no finished trial")
     return RunResults(folder, config, trials, arrays, metas)
+
+
+def untrained_warning(run: RunResults) -> str | None:
+    """A warning if no update of any finished trial of ``run`` changed any sub-policy (every one
+    starved of samples, or failed), else None — such a run's curves only show the initial policy."""
+    if not run.has("n_updated") or np.any(run.stack("n_updated") > 0):
+        return None
+    config = run.config
+    if run.has("n_starved") and np.all(run.stack("n_starved") >= config.components):
+        why = (
+            f"every sub-policy update was starved ({config.samples} samples per iteration are too "
+            f"few for K = {config.components} sub-policies; raise --samples or lower --components)"
+        )
+    else:
+        why = "every update was starved or failed (see the tell_* metrics in result.npz)"
+    return f"{run.label} ({run.folder}): nothing was learned: {why}"

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
-import signal
 import socket
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,14 +36,21 @@ from .checkpoint import (
     save_checkpoint,
     write_status,
 )
-from .config import ExperimentConfig
-from .executor import Executor, make_executor, single_threaded
+from .config import ExperimentConfig, config_changes
+from .executor import (
+    Executor,
+    TrialInterrupted,
+    make_executor,
+    sigterm_raises,
+    single_threaded,
+)
 from .factory import build_task, check_available
+from .plots import figure_paths
 from .results import (
     RESULT_JSON,
-    RESULT_NPZ,
     RUN_JSON,
     ResultFileError,
+    load_trial,
     read_json,
     trial_folder,
     write_run_info,
@@ -53,6 +60,7 @@ from .trial import finish, start_trial, step
 
 __all__ = [
     "ExperimentOutcome",
+    "TrialBusy",
     "TrialInterrupted",
     "execute_trial",
     "prepare_run_folder",
@@ -67,26 +75,12 @@ HEARTBEAT = 1.0
 STALE_AFTER = 120.0
 """Seconds without heartbeat after which a 'running' trial of a live process counts as stale."""
 
+_TRIAL_DIR = re.compile(r"trial_\d{3}")
+"""Names of the trial folders (:func:`~ladips.experiments.results.trial_folder`)."""
 
-class TrialInterrupted(BaseException):
-    """Raised inside a trial on SIGTERM (like KeyboardInterrupt on Ctrl-C)."""
 
-
-@contextlib.contextmanager
-def sigterm_raises() -> Iterator[None]:
-    """Turn SIGTERM into :class:`TrialInterrupted` while the block runs (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: Any) -> None:
-        raise TrialInterrupted(f"signal {signum}")
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+class TrialBusy(RuntimeError):
+    """The trial is being run by another live process (its status file is left alone)."""
 
 
 def _pid_alive(pid: int) -> bool:
@@ -106,24 +100,30 @@ def _check_not_running_elsewhere(folder: Path) -> None:
     fresh = time.time() - float(status.get("updated", 0)) < STALE_AFTER
     same_host = status.get("host") == socket.gethostname()
     if fresh and same_host and _pid_alive(int(status.get("pid", -1))):
-        raise RuntimeError(
+        raise TrialBusy(
             f"{folder}: trial is being run by process {status['pid']} (heartbeat "
             f"{time.time() - status['updated']:.0f} s ago); stop it first"
         )
 
 
 def _completed(folder: Path, config: ExperimentConfig) -> bool:
-    """Whether ``folder`` holds the finished results of ``config`` (refuses another config's)."""
+    """Whether ``folder`` holds the finished results of ``config``.
+
+    Raises
+    ------
+    CheckpointMismatch
+        If they are the results of another configuration.
+    ResultFileError
+        If a result file is truncated or corrupt (never silently recomputed over).
+    """
     if not (folder / RESULT_JSON).exists():
         return False
-    meta = read_json(folder / RESULT_JSON)
+    _, meta = load_trial(folder)
     if meta.get("trial_hash") != config.trial_hash():
         raise CheckpointMismatch(
             f"{folder / RESULT_JSON}: results of another configuration "
-            f"(hash {meta.get('trial_hash')}, now {config.trial_hash()}); use --restart"
+            f"({config_changes(meta.get('config', {}), config)}); use --restart"
         )
-    if not (folder / RESULT_NPZ).exists():
-        raise ResultFileError(f"{folder / RESULT_NPZ}: file not found")
     return True
 
 
@@ -133,73 +133,116 @@ def _final_status(folder: Path, state: str, iteration: int, total: int, **info: 
         write_status(folder, state, iteration=iteration, iterations=total, **info)
 
 
+def _check_every(checkpoint_every: int) -> int:
+    if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int):
+        raise ValueError(f"checkpoint_every must be an integer, got {checkpoint_every!r}")
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be ≥ 1, got {checkpoint_every}")
+    return checkpoint_every
+
+
 def execute_trial(
     config: ExperimentConfig, index: int, run_folder: str | os.PathLike, checkpoint_every: int = 1
 ) -> dict[str, Any]:
     """Run (or resume, or skip if finished) trial ``index`` of ``config`` in ``run_folder``.
+
+    Any error — also while resuming (a corrupt checkpoint or result file, another configuration's
+    checkpoint) — marks the trial failed with its traceback in ``status.json``; Ctrl-C and SIGTERM
+    mark it interrupted. Only a trial that another live process runs (:class:`TrialBusy`) is left
+    untouched.
 
     Returns
     -------
     summary : dict
         ``index``, ``state`` ("completed" or "skipped") and ``resumed_from`` (iteration, or None).
     """
+    every = _check_every(checkpoint_every)
     folder = trial_folder(run_folder, index)
     folder.mkdir(parents=True, exist_ok=True)
-    clean_temporary_files(folder)
-    if _completed(folder, config):
-        return {"index": index, "state": "skipped", "resumed_from": None}
-    _check_not_running_elsewhere(folder)
-    task = build_task(config)
-    state = load_checkpoint(folder, config, index)
-    resumed = None if state is None else state.iteration
-    if state is None:
-        state = start_trial(config, index, task)
-    every = max(1, int(checkpoint_every))
     total = config.iterations
+    state = None
+    with sigterm_raises():
+        try:
+            _check_not_running_elsewhere(folder)
+            clean_temporary_files(folder)
+            if _completed(folder, config):
+                return {"index": index, "state": "skipped", "resumed_from": None}
+            task = build_task(config)
+            state = load_checkpoint(folder, config, index)
+            resumed = None if state is None else state.iteration
+            if state is None:
+                state = start_trial(config, index, task)
+            _run_iterations(folder, state, task, every)
+        except TrialBusy:
+            raise
+        except (KeyboardInterrupt, TrialInterrupted) as err:
+            done = 0 if state is None else state.iteration
+            _final_status(folder, "interrupted", done, total, reason=repr(err))
+            raise
+        except BaseException:
+            done = 0 if state is None else state.iteration
+            _final_status(folder, "failed", done, total, traceback=traceback.format_exc())
+            raise
+    return {"index": index, "state": "completed", "resumed_from": resumed}
+
+
+def _run_iterations(folder: Path, state: Any, task: Any, every: int) -> None:
+    """Iterate ``state`` to the end with checkpoints and heartbeats, then write the results."""
+    total = state.config.iterations
     write_status(folder, "running", iteration=state.iteration, iterations=total)
     beat = time.monotonic()
-    try:
-        with sigterm_raises(), single_threaded():
-            while not state.done:
-                step(state, task)
-                if state.iteration % every == 0 or state.done:
-                    save_checkpoint(folder, state)
-                if time.monotonic() - beat >= HEARTBEAT:
-                    write_status(folder, "running", iteration=state.iteration, iterations=total)
-                    beat = time.monotonic()
-            result = finish(state, task)
-        write_trial_result(result, folder)
-    except (KeyboardInterrupt, TrialInterrupted) as err:
-        _final_status(folder, "interrupted", state.iteration, total, reason=repr(err))
-        raise
-    except BaseException:
-        _final_status(folder, "failed", state.iteration, total, traceback=traceback.format_exc())
-        raise
+    with single_threaded():
+        while not state.done:
+            step(state, task)
+            if state.iteration % every == 0 or state.done:
+                save_checkpoint(folder, state)
+            if time.monotonic() - beat >= HEARTBEAT:
+                write_status(folder, "running", iteration=state.iteration, iterations=total)
+                beat = time.monotonic()
+        result = finish(state, task)
+    write_trial_result(result, folder)
     write_status(folder, "completed", iteration=state.iteration, iterations=total)
     (folder / CHECKPOINT).unlink(missing_ok=True)
-    return {"index": index, "state": "completed", "resumed_from": resumed}
+
+
+def _discard_run(folder: Path) -> None:
+    """Delete the trials and figures of the run in ``folder`` — only if it is a run folder (it has
+    ``run.json``), and only the ``trial_NNN`` folders and the figure files this package writes."""
+    if not (folder / RUN_JSON).is_file():
+        return
+    for sub in folder.iterdir():
+        if _TRIAL_DIR.fullmatch(sub.name) and sub.is_dir() and not sub.is_symlink():
+            shutil.rmtree(sub)
+    figures = folder / "figures"
+    for path in figure_paths(figures):
+        path.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        figures.rmdir()  # only if nothing else is in it
 
 
 def prepare_run_folder(folder: str | os.PathLike, config: ExperimentConfig, restart: bool) -> None:
     """Create ``folder`` for ``config``: refuse one of another configuration (unless ``restart``,
-    which discards its trials and figures), clean stray temporary files, write ``run.json``."""
+    which discards its trials and figures), clean stray temporary files, write ``run.json`` (whose
+    trial count is the largest ever run there, so that a rerun with fewer trials hides none)."""
     folder = Path(folder)
     info_path = folder / RUN_JSON
+    trials = config.trials
     if info_path.exists() and not restart:
         info = read_json(info_path)
         if info.get("trial_hash") != config.trial_hash():
             raise CheckpointMismatch(
-                f"{folder} holds a run of another configuration (hash {info.get('trial_hash')}, "
-                f"now {config.trial_hash()}); use --restart to discard it or another --out folder"
+                f"{folder} holds a run of another configuration "
+                f"({config_changes(info.get('config', {}), config)}); "
+                "use --restart to discard it or another --out folder"
             )
+        earlier = info.get("config", {}).get("trials")
+        if isinstance(earlier, int) and earlier > trials:
+            trials = earlier
     if restart and folder.exists():
-        for sub in folder.glob("trial_*"):
-            if sub.is_dir():
-                shutil.rmtree(sub)
-        shutil.rmtree(folder / "figures", ignore_errors=True)
+        _discard_run(folder)
     folder.mkdir(parents=True, exist_ok=True)
     clean_temporary_files(folder)
-    write_run_info(folder, config)
+    write_run_info(folder, config if trials == config.trials else config.replace(trials=trials))
 
 
 @dataclass
@@ -311,8 +354,10 @@ def run_experiments(
     -------
     outcomes : list of ExperimentOutcome
         One per experiment: completed trials and failed ones with their error. Interrupting
-        (Ctrl-C) cancels the pending trials and re-raises ``KeyboardInterrupt``.
+        (Ctrl-C, SIGTERM) cancels the pending trials, stops the running ones (marked interrupted)
+        and re-raises ``KeyboardInterrupt`` or :class:`TrialInterrupted`.
     """
+    _check_every(checkpoint_every)
     for config, _ in experiments:
         check_available(config)
     outcomes = []
@@ -343,8 +388,8 @@ def run_experiments(
             cancel = getattr(future, "cancel", None)
             if cancel is not None:
                 cancel()
-        if isinstance(err, TrialInterrupted) and hasattr(executor, "terminate"):
-            executor.terminate()  # SIGTERM reached only this process: pass it on to the workers
+        if isinstance(err, TrialInterrupted | KeyboardInterrupt) and hasattr(executor, "terminate"):
+            executor.terminate()  # the signal reached only this process: pass it on to the workers
         raise
     finally:
         if own and hasattr(executor, "shutdown"):

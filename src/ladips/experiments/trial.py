@@ -213,6 +213,19 @@ def _counts(metrics: dict[str, Any]) -> tuple[int, int]:
     return failed, starved
 
 
+def _updated(metrics: dict[str, Any], K: int) -> int:
+    """Sub-policies one update changed: neither starved nor failed (LaDiPS, C-MORE: per component;
+    HiREPS, C-REPS: a failed update keeps every option)."""
+    if "sub_starved" in metrics:
+        kept = np.asarray(metrics["sub_starved"], bool) | np.asarray(
+            metrics.get("sub_failed", False), bool
+        )
+        return int(K - np.sum(np.broadcast_to(kept, (K,))))
+    if bool(np.any(metrics.get("failed", False))):
+        return 0
+    return int(K - np.sum(np.broadcast_to(np.asarray(metrics.get("starved", False), bool), (K,))))
+
+
 def step(state: TrialState, task: Any) -> dict[str, Any]:
     """Run one iteration (learning rollouts, update, evaluation) and record its metrics."""
     start = time.perf_counter()
@@ -233,6 +246,7 @@ def step(state: TrialState, task: Any) -> dict[str, Any]:
         "gating_entropy": policy.gating_entropy(contexts),
         "n_failed": failed,
         "n_starved": starved,
+        "n_updated": _updated(metrics, policy.n_components),
     }
     record.update({f"tell_{key}": value for key, value in metrics.items()})
     state.log.append(record)
