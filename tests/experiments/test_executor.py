@@ -1,3 +1,7 @@
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -156,3 +160,34 @@ def test_terminate_stops_busy_workers_quickly():
     for future in futures:
         with pytest.raises(BaseException):  # noqa: B017 - cancelled or broken, not a result
             future.result(timeout=5)
+
+
+def test_workers_compile_the_kernels_on_a_fresh_install(tmp_path):
+    """A fresh install has no numba cache: every worker compiles the arm's kernels itself."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty_numba_cache")}
+    args = [
+        sys.executable,
+        "-m",
+        "ladips",
+        "run",
+        "reaching",
+        "--iterations",
+        "1",
+        "--samples",
+        "20",
+        "--components",
+        "2",
+        "--eval-samples",
+        "2",
+        "--trials",
+        "2",
+        "--workers",
+        "2",
+        "--no-plot",
+        "--no-progress",
+        "--out",
+        str(tmp_path / "run"),
+    ]
+    done = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "run" / "trial_001" / "result.npz").exists()

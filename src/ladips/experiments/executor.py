@@ -179,8 +179,13 @@ def _die_with_parent(parent: int) -> None:
 
 
 def _init_worker(parent: int) -> None:
-    """Initialiser of a worker: one thread for BLAS and numba, signals left to the parent."""
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    """Initialiser of a worker: one BLAS thread, signals left to the parent.
+
+    numba's thread count is limited per trial by :func:`single_threaded` (``set_num_threads``), never
+    through ``NUMBA_NUM_THREADS``: changing that variable after numba was imported makes numba's next
+    compilation fail ("Cannot set NUMBA_NUM_THREADS to a different value once the threads have been
+    launched") — which is what a fresh install, with no kernels cached yet, does in every worker.
+    """
     threadpool_limits(limits=1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent terminates the workers
     _die_with_parent(parent)
