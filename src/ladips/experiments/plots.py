@@ -195,7 +195,8 @@ def plot_trajectories(
                 ax.plot(*point, "o", color=color, ms=6, zorder=3)
                 ax.add_patch(Circle(point, 0.1, fill=False, color=color, lw=0.8, ls="--"))
         ax.set_title(
-            f"{run.label}\ntrial {run.trials[k]}: {active.size} active sub-policies",
+            f"{run.label}\ntrial {run.trials[k]}: {active.size} active "
+            + ("sub-policy" if active.size == 1 else "sub-policies"),
             fontsize="medium",
         )
         ax.set_xlabel("x [m]")
