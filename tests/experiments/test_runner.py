@@ -187,6 +187,13 @@ def _gone(pid):
         return False
 
 
+def _default_sigint() -> None:
+    """In the child: default Ctrl-C handling even where the test runner was started with SIGINT
+    ignored (a background job of a non-interactive shell, as CI may be), which the child inherits and
+    Python then keeps — as a command line program should."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60):
     """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded), check
     that its trial processes ended, resume it, and check that the result files are byte-identical to an uninterrupted run's. Returns the
@@ -197,6 +204,7 @@ def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_sigint,
     )
     try:
         target = int(np.random.default_rng(seed).integers(3, iterations // 3))
@@ -262,6 +270,7 @@ def test_sigterm_and_ctrl_c_mark_the_trial_interrupted(tmp_path, sig, workers):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_sigint,
     )
     try:
         _wait_for_iteration(proc, out, workers, 1)
