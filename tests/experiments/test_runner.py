@@ -194,11 +194,10 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60):
-    """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded), check
-    that its trial processes ended, resume it, and check that the result files are byte-identical to an uninterrupted run's. Returns the
-    interrupted run's stderr and the statuses of its trials."""
-    out = tmp_path / "interrupted"
+def _signal_run(out, sig, iterations, trials, workers, at_iteration):
+    """Start ``ladips run``, send ``sig`` to its main process once every trial has checkpointed
+    ``at_iteration``, and require it to stop within 10 s; return the process, its stderr and the
+    pids of its trials' processes."""
     proc = subprocess.Popen(
         _cli(out, iterations=iterations, trials=trials, workers=workers),
         stdout=subprocess.DEVNULL,
@@ -207,8 +206,7 @@ def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60
         preexec_fn=_default_sigint,
     )
     try:
-        target = int(np.random.default_rng(seed).integers(3, iterations // 3))
-        _wait_for_iteration(proc, out, trials, target)
+        _wait_for_iteration(proc, out, trials, at_iteration)
         pids = [read_status(trial_folder(out, i))["pid"] for i in range(trials)]
         proc.send_signal(sig)
         start = time.monotonic()
@@ -218,6 +216,16 @@ def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return proc, err, pids
+
+
+def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60):
+    """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded), check
+    that its trial processes ended, resume it, and check that the result files are byte-identical to an uninterrupted run's. Returns the
+    interrupted run's stderr and the statuses of its trials."""
+    out = tmp_path / "interrupted"
+    target = int(np.random.default_rng(seed).integers(3, iterations // 3))
+    _, err, pids = _signal_run(out, sig, iterations, trials, workers, target)
     deadline = time.monotonic() + 10
     while not all(_gone(pid) for pid in pids) and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -265,23 +273,7 @@ def test_sigint_to_the_main_process_stops_the_workers_and_resumes(tmp_path):
 def test_sigterm_and_ctrl_c_mark_the_trial_interrupted(tmp_path, sig, workers):
     """The signal goes to the main process only; with worker processes it must stop them too."""
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        _cli(out, iterations=100000, trials=workers, workers=workers),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=_default_sigint,
-    )
-    try:
-        _wait_for_iteration(proc, out, workers, 1)
-        proc.send_signal(sig)
-        start = time.monotonic()
-        _, err = proc.communicate(timeout=30)
-        assert time.monotonic() - start < 10, "the run took too long to stop"
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    proc, err, _ = _signal_run(out, sig, 100000, workers, workers, 1)
     assert proc.returncode == (143 if sig == signal.SIGTERM else 130)
     assert "interrupted; run the same command again to resume" in err
     assert "Traceback" not in err, err
