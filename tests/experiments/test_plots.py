@@ -68,3 +68,10 @@ def test_trajectories_of_a_trial_index(reaching_runs, tmp_path):
         with pytest.raises(ValueError, match=f"has no finished trial {bad} \\(finished: 1\\)"):
             plot_runs(runs, tmp_path / "f", trial=bad)
     assert not (tmp_path / "f").exists()
+
+
+def test_iqm_curves_are_written_beside_the_mean_ones(reaching_runs, tmp_path):
+    paths = plot_runs(reaching_runs, tmp_path / "figures", statistics=("mean", "iqm"))
+    names = [p.name for p in paths]
+    assert "best_reward_iqm.png" in names and "best_reward.png" in names
+    assert names.count("trajectories.png") == 1

@@ -38,7 +38,7 @@ def test_tiny_reproduction_writes_figures_and_table(tmp_path):
     )
     assert all(o.completed == [0, 1] and not o.failed for o in result.outcomes)
     names = {p.name for p in result.figures}
-    assert {"trajectories.png", "best_reward.svg", "diversity.png"} <= names
+    assert {"trajectories.png", "best_reward.svg", "diversity.png", "best_reward_iqm.png"} <= names
     text = result.table.read_text()
     assert "ladips reproduce reaching --trials 2" in text
     rows = [line for line in text.splitlines() if line.startswith("| ")]

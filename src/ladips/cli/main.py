@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from ..experiments.config import ALGORITHMS, TASKS, ConfigError, ExperimentConfig, suggest
+from ..experiments.stats import STATISTICS
 
 __all__ = ["build_parser", "main"]
 
@@ -218,6 +219,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", type=Path, help="figure folder (default DIR/figures, or <common parent>/figures)"
     )
     plot.add_argument(
+        "--statistic",
+        choices=STATISTICS,
+        default="mean",
+        help="aggregate of the trials in the curves: mean, or interquartile mean (iqm; figures "
+        "named <curve>_iqm) — robust to a few stalled trials (default mean)",
+    )
+    plot.add_argument(
         "--trial",
         type=_index,
         help="index of the trial whose final policy the trajectory figure shows "
@@ -360,7 +368,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         check_trial(runs, args.trial)
     except ValueError as err:
         raise UsageError(f"--trial {args.trial}: {str(err).removeprefix('trial: ')}") from None
-    for path in plot_runs(runs, out, trial=args.trial):
+    for path in plot_runs(runs, out, trial=args.trial, statistics=(args.statistic,)):
         print(path)
     return 0
 

@@ -12,7 +12,7 @@ from .plots import plot_runs
 from .reproduce import paper_configs, reproduce, results_table
 from .results import ResultFileError, RunResults, load_run, load_trial
 from .runner import ExperimentOutcome, execute_trial, run_experiment, run_experiments
-from .stats import bootstrap_mean
+from .stats import bootstrap_ci
 from .trial import TrialResult, TrialState, run_trial, trial_seeds
 
 __all__ = [
@@ -28,7 +28,7 @@ __all__ = [
     "SequentialExecutor",
     "TrialResult",
     "TrialState",
-    "bootstrap_mean",
+    "bootstrap_ci",
     "execute_trial",
     "load_run",
     "load_trial",

@@ -23,7 +23,7 @@ import numpy as np
 
 from .._io import atomic_write_bytes
 from .results import RunResults
-from .stats import bootstrap_mean
+from .stats import bootstrap_ci
 
 __all__ = [
     "CURVES",
@@ -89,8 +89,9 @@ def plot_curve(
     ylabel: str | None = None,
     scale: str = "linear",
     rng: np.random.Generator | None = None,
+    statistic: str = "mean",
 ) -> bool:
-    """Draw curve ``key`` of every run on ``ax``: mean over trials and 95% bootstrap band.
+    """Draw curve ``key`` of every run on ``ax``: mean (or IQM) over trials and 95% bootstrap band.
 
     Parameters
     ----------
@@ -103,6 +104,8 @@ def plot_curve(
         symlog.
     rng : numpy.random.Generator, optional
         For the bootstrap; default a fixed seed, so figures are reproducible.
+    statistic : {"mean", "iqm"}
+        Aggregate over trials (:func:`~ladips.experiments.stats.bootstrap_ci`).
 
     Returns
     -------
@@ -116,12 +119,12 @@ def plot_curve(
         return False
     negate = scale == "log-negative" and all(np.nanmax(v) < 0 for _, v in series)
     for k, (run, values) in enumerate(series):
-        mean, low, high = bootstrap_mean(-values if negate else values, rng)
+        mean, low, high = bootstrap_ci(-values if negate else values, rng, statistic=statistic)
         x = np.arange(1, values.shape[1] + 1)
         color = f"C{k % 10}"
         ax.plot(x, mean, color=color, label=f"{run.label} ({values.shape[0]} trials)")
         ax.fill_between(x, low, high, color=color, alpha=0.25, linewidth=0)
-    label = ylabel or key
+    label = (ylabel or key) + (", IQM over trials" if statistic == "iqm" else "")
     if negate:
         ax.set_yscale("log")
         label = f"−({label})"
@@ -215,13 +218,18 @@ def plot_trajectories(
 
 
 def plot_runs(
-    runs: Sequence[RunResults], out: str | os.PathLike, *, trial: int | None = None
+    runs: Sequence[RunResults],
+    out: str | os.PathLike,
+    *,
+    trial: int | None = None,
+    statistics: Sequence[str] = ("mean",),
 ) -> list[Path]:
     """Write every figure of ``runs`` into folder ``out``; return the written paths.
 
     Figures: ``trajectories`` (if the task stores them; of trial index ``trial``, default each run's
     first finished trial) and one per curve of :data:`CURVES` that the runs have (``best_reward``,
-    ``diversity``, ``mean_reward``, ``active``), each as PNG and SVG.
+    ``diversity``, ``mean_reward``, ``active``) and aggregate of ``statistics`` ("mean" and/or "iqm";
+    the IQM curves are named ``<curve>_iqm``), each as PNG and SVG.
     """
     if not runs:
         raise ValueError("runs: nothing to plot")
@@ -232,8 +240,10 @@ def plot_runs(
     axes = fig.subplots(1, len(runs), squeeze=False)[0]
     if plot_trajectories(runs, axes, trial=trial):
         written += save_figure(fig, out / "trajectories")
-    for key, (label, scale) in CURVES.items():
-        fig = _figure()
-        if plot_curve(runs, key, fig.add_subplot(), ylabel=label, scale=scale):
-            written += save_figure(fig, out / key)
+    for statistic in statistics:
+        for key, (label, scale) in CURVES.items():
+            fig = _figure()
+            ax = fig.add_subplot()
+            if plot_curve(runs, key, ax, ylabel=label, scale=scale, statistic=statistic):
+                written += save_figure(fig, out / (key if statistic == "mean" else f"{key}_iqm"))
     return written

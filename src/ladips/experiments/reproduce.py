@@ -25,7 +25,7 @@ from .config import ExperimentConfig
 from .plots import plot_runs
 from .results import RunResults, load_run, untrained_warning
 from .runner import ExperimentOutcome, run_experiments
-from .stats import bootstrap_mean
+from .stats import bootstrap_ci
 
 __all__ = [
     "COVER_RADIUS",
@@ -78,7 +78,7 @@ def _cell(values: np.ndarray, rng: np.random.Generator, fmt: str) -> str:
     values = np.asarray(values, dtype=float)
     if not np.isfinite(values).any():
         return "n/a"
-    mean, low, high = bootstrap_mean(values, rng)
+    mean, low, high = bootstrap_ci(values, rng)
     return f"{mean:{fmt}} [{low:{fmt}}, {high:{fmt}}]"
 
 
@@ -159,7 +159,7 @@ def reproduce(
     runs = [load_run(o.folder) for o in outcomes if o.completed]
     if not runs:
         return ReproduceResult(outcomes, [], None)
-    figures = plot_runs(runs, out / "figures")
+    figures = plot_runs(runs, out / "figures", statistics=("mean", "iqm"))
     header = f"# Results of `{command}`\n\n" if command else "# Results\n\n"
     budget = configs[0][1]
     header += (
