@@ -25,6 +25,14 @@ def _interrupt_at(monkeypatch, iteration, error=KeyboardInterrupt):
     monkeypatch.setattr(runner, "step", step)
 
 
+def _leave_unfinished(monkeypatch, config, folder):
+    """Interrupt trial 0 of ``config`` during its second iteration, leaving its checkpoint."""
+    _interrupt_at(monkeypatch, 1)
+    with pytest.raises(KeyboardInterrupt):
+        execute_trial(config, 0, folder)
+    monkeypatch.undo()
+
+
 def test_interrupted_trial_is_marked_and_resumes_bit_identically(toy_config, tmp_path, monkeypatch):
     config = toy_config.replace(iterations=5)
     execute_trial(config, 0, tmp_path / "straight")
@@ -81,10 +89,7 @@ def test_more_trials_extend_a_finished_run(toy_config, tmp_path):
 def test_checkpoint_of_another_configuration_or_corrupt_is_refused(
     toy_config, tmp_path, monkeypatch
 ):
-    _interrupt_at(monkeypatch, 1)
-    with pytest.raises(KeyboardInterrupt):
-        execute_trial(toy_config, 0, tmp_path)
-    monkeypatch.undo()
+    _leave_unfinished(monkeypatch, toy_config, tmp_path)
     with pytest.raises(CheckpointMismatch, match=r"checkpoint\.pkl: written for another"):
         execute_trial(toy_config.replace(samples=41), 0, tmp_path)
     path = trial_folder(tmp_path, 0) / "checkpoint.pkl"
@@ -391,10 +396,7 @@ def test_a_truncated_result_file_is_an_error_not_a_completed_trial(toy_config, t
 
 
 def test_an_error_while_resuming_marks_the_trial_failed(toy_config, tmp_path, monkeypatch):
-    _interrupt_at(monkeypatch, 1)
-    with pytest.raises(KeyboardInterrupt):
-        execute_trial(toy_config, 0, tmp_path)
-    monkeypatch.undo()
+    _leave_unfinished(monkeypatch, toy_config, tmp_path)
     path = trial_folder(tmp_path, 0) / "checkpoint.pkl"
     path.write_bytes(path.read_bytes()[:100])
     outcome = run_experiment(toy_config, tmp_path, progress=False)
@@ -405,10 +407,7 @@ def test_an_error_while_resuming_marks_the_trial_failed(toy_config, tmp_path, mo
 
 
 def test_a_changed_option_is_named_in_the_refusal(toy_config, tmp_path, monkeypatch):
-    _interrupt_at(monkeypatch, 1)
-    with pytest.raises(KeyboardInterrupt):
-        execute_trial(toy_config, 0, tmp_path)
-    monkeypatch.undo()
+    _leave_unfinished(monkeypatch, toy_config, tmp_path)
     with pytest.raises(CheckpointMismatch, match=r"\(samples: 40 -> 41\)"):
         execute_trial(toy_config.replace(samples=41), 0, tmp_path)
     run_experiment(toy_config, tmp_path / "run", progress=False)

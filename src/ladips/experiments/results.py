@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .._io import atomic_write_bytes, atomic_write_json, npz_bytes
+from .._io import atomic_save_npz, atomic_write_json
 from .config import ExperimentConfig
 from .trial import TrialResult, trial_seeds
 
@@ -39,7 +39,6 @@ __all__ = [
     "git_revision",
     "load_run",
     "load_trial",
-    "npz_bytes",
     "package_versions",
     "read_json",
     "trial_folder",
@@ -141,7 +140,7 @@ def write_trial_result(result: TrialResult, folder: str | os.PathLike) -> None:
         "wall_time": [float(t) for t in result.wall_time],
         "arrays": sorted(result.arrays),
     }
-    atomic_write_bytes(folder / RESULT_NPZ, npz_bytes(result.arrays))
+    atomic_save_npz(folder / RESULT_NPZ, **result.arrays)
     atomic_write_json(folder / RESULT_JSON, meta)
 
 
