@@ -102,9 +102,12 @@ class Learner:
     ) -> None:
         if not isinstance(policy, GaussianMixturePolicy):
             raise ValueError(f"policy must be a GaussianMixturePolicy, got {type(policy).__name__}")
-        if not isinstance(max_samples, int | np.integer | float) or int(max_samples) != max_samples:
-            raise ValueError(f"max_samples must be an integer ≥ 0, got {max_samples!r}")
-        if max_samples < 0:
+        if (
+            not isinstance(max_samples, int | np.integer | float)
+            or not np.isfinite(max_samples)
+            or int(max_samples) != max_samples
+            or max_samples < 0
+        ):
             raise ValueError(f"max_samples must be an integer ≥ 0, got {max_samples!r}")
         if nonfinite not in ("raise", "drop"):
             raise ValueError(f"nonfinite must be 'raise' or 'drop', got {nonfinite!r}")
