@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["check_array", "check_positive", "check_rng"]
+__all__ = ["check_array", "check_count", "check_positive", "check_rng"]
 
 
 def check_array(
@@ -70,3 +70,14 @@ def check_rng(rng: object, name: str = "rng") -> np.random.Generator:
             f"got {type(rng).__name__}"
         )
     return rng
+
+
+def check_count(value: object, name: str) -> int:
+    """Return ``value`` as int after checking that it is an integer ≥ 1 (``True`` is refused)."""
+    try:
+        ok = not isinstance(value, bool) and int(value) == value and value >= 1  # type: ignore[call-overload, operator]
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} must be an integer ≥ 1, got {value!r}")
+    return int(value)  # type: ignore[call-overload]

@@ -34,6 +34,19 @@ def test_run_trial_is_a_pure_function(toy_config):
     assert not np.array_equal(a.arrays["policy_A"], other.arrays["policy_A"])
 
 
+def test_run_trial_does_not_depend_on_the_callers_blas_threads(reaching_config):
+    """Threaded BLAS sums in another order: without the trial's own one-thread limit the reaching
+    rewards differed after the first update (measured on 2 cores)."""
+    from threadpoolctl import threadpool_limits
+
+    config = reaching_config.replace(iterations=4, components=4, samples=200)
+    runs = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads):
+            runs.append(run_trial(config, 0).arrays)
+    _assert_same(*runs)
+
+
 def test_per_iteration_metrics_and_best_sub_policy_curve(reaching_config):
     result = run_trial(reaching_config, 0)
     arrays, T, K = result.arrays, reaching_config.iterations, reaching_config.components

@@ -134,8 +134,10 @@ def test_demonstrations_hit_the_nominal_ball_and_land_it(task: TableTennis, stro
     assert d["hit_time"][0] == pytest.approx(task.arrival_time, abs=2 * task.dt)
     np.testing.assert_allclose(d["landing"][0], task.aim, atol=0.05)
     assert d["joint_violation"][0] == 0.0
-    assert d["nearest_target"][0] == 2  # (0, 0.75) is nearest the centre target (0, 0.30)
-    assert reward[0] == pytest.approx(-np.linalg.norm(d["landing"][0] - task.targets[2]))
+    # the aim is equidistant from the three targets: the demonstration favours none of them
+    dist = np.linalg.norm(d["landing"][0] - task.targets, axis=1)
+    assert np.ptp(dist) < 0.01, dist
+    assert d["nearest_target"][0] == np.argmin(dist) and reward[0] == pytest.approx(-dist.min())
     # the designed demonstration stays inside the joint limits
     assert task.robot.limit_violation(task.strokes[stroke].demonstration) == 0.0
 

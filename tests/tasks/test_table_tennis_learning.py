@@ -28,10 +28,11 @@ def check_learning(arrays: list[dict[str, np.ndarray]], landed_bar: float, targe
     assert np.median(landed) >= landed_bar, landed
     assert np.all(landed > first)
     reached = [
-        reached_targets(task, a["target_share"][-1], a["final_active"]).any(axis=0) for a in arrays
+        reached_targets(task, a["target_share"][-1], a["final_active"]).any(axis=0).sum()
+        for a in arrays
     ]
-    # active sub-policies land within 0.2 m of at least `targets` different targets (in some trial)
-    assert max(int(np.sum(r)) for r in reached) >= targets
+    # in some trial, active sub-policies land within 0.2 m of at least `targets` different targets
+    assert max(reached) >= targets, reached
 
 
 def test_ladips_learns_to_return_balls_short():
@@ -52,14 +53,11 @@ def test_ladips_learns_to_return_balls(five_trials):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured: from the demonstrations no sub-policy reaches a far corner in 10 trials "
-    "(every one converges on the centre target; docs/table_tennis.md, 'Initial policy')",
-)
 def test_ladips_learns_strokes_to_two_targets(five_trials):
-    """The issue's second bar, kept as it is: some sub-policies land within 0.2 m of at least two
-    different targets. Not reproduced; strict, so that it reports when it starts to pass."""
+    """The issue's second bar: some sub-policies land within 0.2 m of at least two different
+    targets (a sub-policy *reaches* a target when half of its balls land within 0.2 m of it).
+    Measured (trials 0–4): targets reached 2, 1, 1, 1, 2; over trials 0–19 see
+    docs/table_tennis.md, "Initial policy"."""
     check_learning(five_trials, 0.0, 2)
 
 
@@ -96,17 +94,3 @@ def test_summary_metrics_and_figures(tmp_path):
     )
     assert [p.name for p in paths] == ["t_strokes.png"]  # the GIF: test_reproduce
     assert all(p.stat().st_size > 1000 for p in paths)
-
-
-def test_aimed_initial_means_reach_every_target_with_the_backhand():
-    """The aimed start (docs/table_tennis.md, "Initial policy"): sub-policies 1, 3, 5 (backhand)
-    return the nominal ball to within 0.2 m of the left corner, the right corner and the centre."""
-    task = TableTennis(initial_means="aimed")
-    policy = task.initial_policy(8, np.random.default_rng(0))
-    ctx = task.launch_velocities(task.racket_start[None])
-    comp = np.array([1, 3, 5])
-    means = policy.means(ctx)[0, comp]
-    _, d = task.evaluate(np.repeat(ctx, 3, axis=0), means, comp, return_details=True)
-    dist = np.linalg.norm(d["landing"] - task.targets, axis=1)
-    assert np.all(dist < 0.2), dist
-    assert np.all(d["joint_violation"] == 0)

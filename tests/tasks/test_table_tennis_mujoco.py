@@ -21,15 +21,14 @@ def tasks() -> tuple[TableTennis, TableTennis]:
 
 @pytest.fixture(scope="module")
 def policy(tasks):
-    """The task's initial policy (aimed means), one sub-policy per stroke and target."""
+    """The task's initial policy, three sub-policies per stroke."""
     return tasks[0].initial_policy(6, np.random.default_rng(0))
 
 
 @pytest.fixture(scope="module")
 def demo_policy():
-    """Around the demonstrations (no aiming search): cheap, for the shortened forms."""
-    task = TableTennis(initial_means="demonstrations")
-    return task.initial_policy(2, np.random.default_rng(0))
+    """One sub-policy per stroke: cheap, for the shortened forms."""
+    return TableTennis().initial_policy(2, np.random.default_rng(0))
 
 
 def _samples(task, policy, n: int, seed: int):
@@ -183,16 +182,6 @@ def test_faults_are_flagged_not_scored(tasks, demo_policy) -> None:
     np.testing.assert_allclose(r[:2], ms.WORST_REWARD - mj.joint_penalty * d["joint_violation"][:2])
     assert np.all(np.isfinite(r))
     assert r[2] == r_ok[2] and not d_ok["diverged"].any()
-
-
-def test_aimed_goals_use_the_analytic_model(tasks) -> None:
-    """The aiming search plays thousands of strokes: never in MuJoCo, same goals either way."""
-    analytic, simulated = TableTennis(), TableTennis(physics="mujoco")
-    kw = {"iterations": 2, "population": 20, "elite": 4}
-    a = analytic.aimed_goals(np.random.default_rng(3), **kw)
-    b = simulated.aimed_goals(np.random.default_rng(3), **kw)
-    np.testing.assert_array_equal(a, b)
-    assert simulated._mujoco_scene is None  # the scene was never built
 
 
 def test_unhealthy_steps_and_freeze() -> None:

@@ -165,7 +165,7 @@ def execute_trial(
     total = config.iterations
     assert total is not None  # resolved by the configuration
     state = None
-    with sigterm_raises():
+    with sigterm_raises(), single_threaded():  # the same numbers whatever the machine's cores
         try:
             _check_not_running_elsewhere(folder)
             clean_temporary_files(folder)
@@ -195,15 +195,14 @@ def _run_iterations(folder: Path, state: TrialState, task: Task, every: int) -> 
     total = state.config.iterations
     write_status(folder, "running", iteration=state.iteration, iterations=total)
     beat = time.monotonic()
-    with single_threaded():
-        while not state.done:
-            step(state, task)
-            if state.iteration % every == 0 or state.done:
-                save_checkpoint(folder, state)
-            if time.monotonic() - beat >= HEARTBEAT:
-                write_status(folder, "running", iteration=state.iteration, iterations=total)
-                beat = time.monotonic()
-        result = finish(state, task)
+    while not state.done:
+        step(state, task)
+        if state.iteration % every == 0 or state.done:
+            save_checkpoint(folder, state)
+        if time.monotonic() - beat >= HEARTBEAT:
+            write_status(folder, "running", iteration=state.iteration, iterations=total)
+            beat = time.monotonic()
+    result = finish(state, task)
     write_trial_result(result, folder)
     write_status(folder, "completed", iteration=state.iteration, iterations=total)
     (folder / CHECKPOINT).unlink(missing_ok=True)

@@ -52,6 +52,7 @@ from ..tasks.protocol import (
     Task,
 )
 from .config import ExperimentConfig
+from .executor import single_threaded
 from .factory import build_learner, build_task
 
 __all__ = [
@@ -343,9 +344,15 @@ def finish(state: TrialState, task: Task) -> TrialResult:
 
 
 def run_trial(config: ExperimentConfig, index: int) -> TrialResult:
-    """Run trial ``index`` of ``config`` from start to end in memory (no files)."""
-    task = build_task(config)
-    state = start_trial(config, index, task)
-    while not state.done:
-        step(state, task)
-    return finish(state, task)
+    """Run trial ``index`` of ``config`` from start to end in memory (no files).
+
+    Single-threaded like the runner's trials (:func:`~ladips.experiments.executor.single_threaded`):
+    multi-threaded BLAS sums in another order, and a trial's numbers would depend on the cores of
+    the machine (they did: 0.854 vs 0.838 landed after 100 table tennis iterations).
+    """
+    with single_threaded():
+        task = build_task(config)
+        state = start_trial(config, index, task)
+        while not state.done:
+            step(state, task)
+        return finish(state, task)

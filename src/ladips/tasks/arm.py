@@ -51,7 +51,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from .._validation import check_array, check_positive
+from .._validation import check_array, check_count, check_positive
 
 __all__ = ["PlanarArm", "TrackingResult"]
 
@@ -310,8 +310,7 @@ class PlanarArm:
         kp = default_kp if kp is None else self._gain(kp, "kp")
         kd = default_kd if kd is None else self._gain(kd, "kd")
         control_dt = check_positive(control_dt, "control_dt")
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"substeps must be an integer ≥ 1, got {substeps!r}")
+        substeps = check_count(substeps, "substeps")
         max_velocity = float(max_velocity)
         if not max_velocity > 0:
             raise ValueError(f"max_velocity must be > 0, got {max_velocity!r}")

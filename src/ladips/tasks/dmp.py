@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import check_array, check_positive
+from .._validation import check_array, check_count, check_positive
 
 __all__ = ["DMP", "DMPTrajectory"]
 
@@ -134,11 +134,10 @@ class DMP:
         overlap: float = 0.8,
         int_dt: float = 1e-3,
     ) -> None:
-        if int(n_dims) != n_dims or n_dims < 1:
-            raise ValueError(f"n_dims must be an integer ≥ 1, got {n_dims!r}")
+        n_dims = check_count(n_dims, "n_dims")
         if int(n_basis) != n_basis or n_basis < 2:
             raise ValueError(f"n_basis must be an integer ≥ 2, got {n_basis!r}")
-        self.n_dims = int(n_dims)
+        self.n_dims = n_dims
         self.n_basis = int(n_basis)
         self.execution_time = check_positive(execution_time, "execution_time")
         self.dt = check_positive(dt, "dt")

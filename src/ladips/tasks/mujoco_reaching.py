@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import check_array, check_positive
+from .._validation import check_array, check_count, check_positive
 from .arm import PlanarArm
 from .mujoco_health import LazySimulation, checked_rollout, freeze, unhealthy_steps
 
@@ -128,14 +128,12 @@ class MujocoArm(LazySimulation):
         self.kp = arm._gain(kp, "kp")
         self.kd = arm._gain(kd, "kd")
         self.control_dt = check_positive(control_dt, "control_dt")
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"substeps must be an integer ≥ 1, got {substeps!r}")
-        self.substeps = int(substeps)
+        substeps = check_count(substeps, "substeps")
+        self.substeps = substeps
         self.timestep = self.control_dt / self.substeps
         self.max_velocity = check_positive(max_velocity, "max_velocity")
-        if int(threads) != threads or threads < 1:
-            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
-        self.threads = int(threads)
+        threads = check_count(threads, "threads")
+        self.threads = threads
         self.markers = None if markers is None else check_array(markers, "markers", (None, 2))
         self.xml = arm.to_mjcf(
             timestep=self.timestep,

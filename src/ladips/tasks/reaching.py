@@ -36,7 +36,7 @@ from typing import Any, Literal, TypedDict, Unpack, overload
 
 import numpy as np
 
-from .._validation import check_array, check_positive, check_rng
+from .._validation import check_array, check_count, check_positive, check_rng
 from ..policy import GaussianMixturePolicy
 from .arm import PlanarArm
 from .dmp import DMP
@@ -187,9 +187,8 @@ class PlanarReaching:
         if physics == "mujoco" and tracking == "ideal":
             raise ValueError("physics='mujoco' simulates tracking: it needs tracking='dynamics'")
         self.physics = physics
-        if int(threads) != threads or threads < 1:
-            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
-        self.threads = int(threads)
+        threads = check_count(threads, "threads")
+        self.threads = threads
         self._mujoco_arm: Any = None
         self.via_points = check_array(via_points, "via_points", (None, 2))
         if self.via_points.shape[0] < 1:
@@ -203,9 +202,8 @@ class PlanarReaching:
                 f"via_step must be an integer in [0, {self.n_steps}], got {via_step!r}"
             )
         self.via_step = int(via_step)
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"substeps must be an integer ≥ 1, got {substeps!r}")
-        self.substeps = int(substeps)
+        substeps = check_count(substeps, "substeps")
+        self.substeps = substeps
         self.control_dt = check_positive(control_dt, "control_dt")
         self.weight_scale = check_positive(weight_scale, "weight_scale")
         self.max_velocity = check_positive(max_velocity, "max_velocity")
@@ -453,9 +451,8 @@ class PlanarReaching:
     def initial_policy(self, K: int, rng: np.random.Generator) -> GaussianMixturePolicy:
         """The documented default start: means ~ N(0, 1) per entry without context dependence,
         covariance I, uniform gating."""
-        if int(K) != K or K < 1:
-            raise ValueError(f"K must be an integer ≥ 1, got {K!r}")
-        means = check_rng(rng).standard_normal((int(K), self.dim_theta))
+        K = check_count(K, "K")
+        means = check_rng(rng).standard_normal((K, self.dim_theta))
         return GaussianMixturePolicy.from_means(
             means, np.eye(self.dim_theta), dim_context=self.dim_context
         )
@@ -473,10 +470,9 @@ class PlanarReaching:
                 f"policy must have dim_theta={self.dim_theta} and dim_context={self.dim_context}, "
                 f"got {policy.dim_theta} and {policy.dim_context}"
             )
-        if int(n_per_component) != n_per_component or n_per_component < 1:
-            raise ValueError(f"n_per_component must be an integer ≥ 1, got {n_per_component!r}")
+        n_per_component = check_count(n_per_component, "n_per_component")
         rng = check_rng(rng)
-        K, m = policy.n_components, int(n_per_component)
+        K, m = policy.n_components, n_per_component
         contexts = self.sample_contexts(K * m, rng)
         components = np.repeat(np.arange(K), m)
         thetas, _ = policy.sample(contexts, rng, components=components)

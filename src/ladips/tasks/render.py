@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from .._io import atomic_write_bytes
+from .._validation import check_count
 
 __all__ = [
     "OffscreenRenderer",
@@ -107,16 +108,14 @@ class OffscreenRenderer:
     def __init__(self, model: Any, height: int = 480, width: int = 640, camera: str | int = -1):
         mujoco = import_mujoco()
         _offscreen_context(mujoco)
-        for name, value in (("height", height), ("width", width)):
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name} must be an integer ≥ 1, got {value!r}")
-        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), int(width))
-        model.vis.global_.offheight = max(int(model.vis.global_.offheight), int(height))
+        height, width = check_count(height, "height"), check_count(width, "width")
+        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
+        model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
         self.mujoco = mujoco
         self.model = model
         self.data = mujoco.MjData(model)
         self.camera = camera
-        self._renderer = mujoco.Renderer(model, int(height), int(width))
+        self._renderer = mujoco.Renderer(model, height, width)
 
     def __enter__(self) -> OffscreenRenderer:
         return self

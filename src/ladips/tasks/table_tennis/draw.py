@@ -460,7 +460,7 @@ def render_subpolicies(
     list of Path
         The pictures in sub-policy order, then the GIF (none without an active sub-policy).
     """
-    from ..._validation import check_positive, check_rng
+    from ..._validation import check_count, check_positive, check_rng
     from ..render import write_gif, write_png
 
     rng = check_rng(rng)
@@ -468,8 +468,7 @@ def render_subpolicies(
     if duration is None:
         duration = task.arrival_time + 1.5 * task.return_time
     duration = check_positive(duration, "duration")
-    if int(candidates) != candidates or candidates < 1:
-        raise ValueError(f"candidates must be an integer ≥ 1, got {candidates!r}")
+    candidates = check_count(candidates, "candidates")
     out = Path(out_dir)
     contexts = task.sample_contexts(n_contexts, rng)
     active = np.flatnonzero(policy.active(contexts))

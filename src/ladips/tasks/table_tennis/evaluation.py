@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..._validation import check_count
 from ...policy import GaussianMixturePolicy
 from ..protocol import Scene, SummaryMetric
 
@@ -52,12 +53,6 @@ MIXTURE_FACTOR = 3
 
 TARGET_NAMES = ("left corner", "right corner", "centre")
 """Names of the default targets (:data:`~ladips.tasks.table_tennis.task.TARGETS`) in the table."""
-
-
-def _check_count(n: object, name: str) -> int:
-    if isinstance(n, bool) or int(n) != n or n < 1:  # type: ignore[call-overload, operator]
-        raise ValueError(f"{name} must be an integer ≥ 1, got {n!r}")
-    return int(n)  # type: ignore[call-overload]
 
 
 def per_subpolicy(
@@ -119,7 +114,7 @@ def evaluate_subpolicies(
         ``sub_hit_rate``, ``sub_landing_rate`` (K,), ``landing_mean`` (K, 2), ``target_share``
         (K, P).
     """
-    n = _check_count(n_per_component, "n_per_component")
+    n = check_count(n_per_component, "n_per_component")
     K = policy.n_components
     comp = np.repeat(np.arange(K), n)
     contexts = task.sample_contexts(comp.size, rng)
@@ -226,7 +221,7 @@ def scene(
     of ``reach_radius``, and per sub-policy the ball's path when it plays its mean stroke at the
     context (of ``MIXTURE_FACTOR · K · n_per_component`` drawn) it is most responsible for; the
     incoming ball of a miss is cut where it leaves the scene (y < −2.2 m)."""
-    n = _check_count(n_per_component, "n_per_component")
+    n = check_count(n_per_component, "n_per_component")
     K = policy.n_components
     contexts = task.sample_contexts(MIXTURE_FACTOR * K * n, rng)
     best = np.argmax(policy.gating_probs(contexts), axis=0)  # (K,)

@@ -63,7 +63,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..._validation import check_positive
+from ..._validation import check_count, check_positive
 from ..mujoco_health import LazySimulation, build_simulation, checked_rollout, unhealthy_steps
 from ..render import import_mujoco
 
@@ -316,9 +316,8 @@ class MujocoTableTennis(LazySimulation):
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"timestep must divide the control step {task.dt}, got {timestep!r}")
         self.substeps = round(ratio)
-        if int(threads) != threads or threads < 1:
-            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
-        self.threads = int(threads)
+        threads = check_count(threads, "threads")
+        self.threads = threads
         self.max_ball_speed = check_positive(max_ball_speed, "max_ball_speed")
         self.max_joint_speed = check_positive(max_joint_speed, "max_joint_speed")
         self.post_segment = check_positive(post_segment, "post_segment")

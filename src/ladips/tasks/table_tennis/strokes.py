@@ -4,8 +4,9 @@ Each demonstration is built for the *nominal* ball (arrival point = the racket's
 context offset) in four steps:
 
 1. **Ball before and after the hit.** The nominal ball arrives at p_a with velocity v_in at the hit time
-   t_h = 0.7 s. The wanted return v_out sends it from p_a to the aim point (0, 0.75) on the opponent's
-   half (centre at the table's contact height) in 0.55 s of drag flight (Newton, like the launcher).
+   t_h = 0.7 s. The wanted return v_out sends it from p_a to the aim point (0, 1.01) on the opponent's
+   half (centre at the table's contact height; equidistant from the three targets) in 0.55 s of drag
+   flight (Newton, like the launcher).
 2. **Racket at the hit.** Racket contact v_out = v_in − (1 + e)((v_in − v_p)·n) n fixes the face normal
    n = (v_out − v_in)/‖v_out − v_in‖ and the normal speed of the racket v_p·n = v_in·n +
    ‖v_out − v_in‖/(1 + e); the racket moves along n (no tangential velocity, no rotation). The
@@ -16,7 +17,7 @@ context offset) in four steps:
    front face, local +z; backhand: the back face, local −z, and a posture on the other side of the
    ball), inside the joint limits (SLSQP). The start pose has the racket centre at the racket's initial
    position with the same face normal, nearest to the hitting pose. The joint velocity at the hit is
-   the weighted least-norm solution of J(q_h) q̇ = (v_p, 0) (base joints weighted ``base_weight`` = 10
+   the weighted least-norm solution of J(q_h) q̇ = (v_p, 0) (base joints weighted ``base_weight`` = 15
    times the arm's, so that the demonstration swings mostly with the arm).
 4. **Two quintic segments** per joint: 0 → t_h from the start pose at rest to the hitting pose with
    q̇_h (zero acceleration at both ends), then t_h → 1 s to the follow-through pose
@@ -206,7 +207,7 @@ def design_stroke(
     aim: np.ndarray,
     return_time: float,
     restitution: float,
-    base_weight: float = 10.0,
+    base_weight: float,
     regularization: float = 1e-8,
 ) -> Stroke:
     """Design the forehand or backhand demonstration and imitate it (see the module docstring).

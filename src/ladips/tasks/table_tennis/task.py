@@ -56,7 +56,7 @@ from typing import Any, Literal, overload
 
 import numpy as np
 
-from ..._validation import check_array, check_positive, check_rng
+from ..._validation import check_array, check_count, check_positive, check_rng
 from ...policy import GaussianMixturePolicy
 from ..dmp import DMP
 from ..protocol import Scene, SummaryMetric
@@ -164,9 +164,18 @@ class TableTennis:
     targets : array, shape (P, 2)
         Targets on the opponent's half.
     aim : array, shape (2,)
-        Landing point of the demonstrations' nominal return (0, 0.75).
+        Landing point of the demonstrations' nominal return: (0, 1.01), the point of the
+        opponent's half equidistant (0.71 m) from the three default targets, so that the
+        demonstrations favour none of them. The first version aimed at (0, 0.75), 0.45 m from the
+        centre target and 0.84 m from the corners: from there every sub-policy converged on the
+        centre target in 10 trials (docs/table_tennis.md, "Initial policy").
     return_time : float
         Flight time of the demonstrations' nominal return (0.55 s).
+    base_weight : float
+        Weight of the base joints relative to the arm's in the demonstrations' hit velocity
+        (:func:`~ladips.tasks.table_tennis.strokes.design_stroke`): 15, so that the strokes swing
+        mostly with the arm. The first version's 10 keeps the forehand's back swing inside the
+        base's y limit for the return to (0, 0.75) only; to (0, 1.01) it overshoots by 0.019 m.
     stroke_time : float
         Duration of a stroke (1.0 s).
     n_basis, alpha_s, regularization : int, float, float
@@ -186,16 +195,6 @@ class TableTennis:
         for the arm, LaDiPS with the paper's settings never learned to follow the ball (hit rate
         19–20 % after 100 iterations, 2 trials; see docs/table_tennis.md, "Initial policy").
 
-    initial_means : {"demonstrations", "aimed"}
-        Where :meth:`initial_policy` puts the sub-policies' means: ``"demonstrations"`` (default,
-        the paper's start) at the demonstration's goals (plus ``jitter``); ``"aimed"`` starts the
-        first P sub-policies of each stroke at its goals aimed at the P targets
-        (:meth:`aimed_goals`, a search of about 3 s) and the rest at the demonstration's goals.
-        From the demonstrations (which land at (0, 0.75), nearest to the centre target) LaDiPS with
-        the paper's settings learned returns to the centre target only (10 trials); from the aimed
-        start one trial in five kept sub-policies on two targets. The aimed start is a measured
-        option, not the default: it hands the learner diversity that the paper's experiment asks
-        it to find (docs/table_tennis.md, "Initial policy").
     reach_radius, reach_share : float
         A sub-policy *reaches* a target when at least ``reach_share`` (0.5) of the balls it plays
         land within ``reach_radius`` (0.2 m) of it (the results table, :meth:`summary_metrics`).
@@ -246,8 +245,9 @@ class TableTennis:
         arrival_time: float = 0.7,
         arrival_range: Sequence[float] = (0.425, 1e-4, 1e-4),
         targets: Sequence[Sequence[float]] = TARGETS,
-        aim: Sequence[float] = (0.0, 0.75),
+        aim: Sequence[float] = (0.0, 1.01),
         return_time: float = 0.55,
+        base_weight: float = 15.0,
         stroke_time: float = 1.0,
         n_basis: int = 25,
         alpha_s: float = 3.0,
@@ -261,7 +261,6 @@ class TableTennis:
         joint_penalty: float = 1.0,
         max_flight_time: float = 2.0,
         initial_std: Sequence[float] = (0.25, 0.1, 0.1) + (0.1,) * 6,
-        initial_means: Literal["aimed", "demonstrations"] = "demonstrations",
         reach_radius: float = 0.2,
         reach_share: float = 0.5,
         physics: Literal["analytic", "mujoco"] = "analytic",
@@ -301,6 +300,7 @@ class TableTennis:
             raise ValueError("targets must hold at least one point")
         self.aim = check_array(aim, "aim", (2,))
         self.return_time = check_positive(return_time, "return_time")
+        self.base_weight = check_positive(base_weight, "base_weight")
         self.stroke_time = check_positive(stroke_time, "stroke_time")
         if self.arrival_time >= self.stroke_time:
             raise ValueError(
@@ -311,19 +311,13 @@ class TableTennis:
         self.initial_std = check_array(initial_std, "initial_std", (9,))
         if np.any(self.initial_std <= 0):
             raise ValueError(f"initial_std must be > 0, got {initial_std!r}")
-        if initial_means not in ("aimed", "demonstrations"):
-            raise ValueError(
-                f"initial_means must be 'aimed' or 'demonstrations', got {initial_means!r}"
-            )
-        self.initial_means = initial_means
         self.reach_radius = check_positive(reach_radius, "reach_radius")
         self.reach_share = check_positive(reach_share, "reach_share")
         if physics not in ("analytic", "mujoco"):
             raise ValueError(f"physics must be 'analytic' or 'mujoco', got {physics!r}")
-        if int(threads) != threads or threads < 1:
-            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
+        threads = check_count(threads, "threads")
         self.simulator = physics
-        self.threads = int(threads)
+        self.threads = threads
         self._mujoco_scene: Any = None
         if self.reach_share > 1:
             raise ValueError(f"reach_share must be in (0, 1], got {reach_share!r}")
@@ -349,6 +343,7 @@ class TableTennis:
                 arrival_time=self.arrival_time,
                 aim=self.aim,
                 return_time=self.return_time,
+                base_weight=self.base_weight,
                 restitution=self.restitution,
                 regularization=regularization,
             )
@@ -427,77 +422,22 @@ class TableTennis:
         """Stroke index (0 forehand, 1 backhand) of sub-policy indices: ``components % 2``."""
         return np.asarray(components) % 2
 
-    def aimed_goals(
-        self,
-        rng: np.random.Generator,
-        *,
-        iterations: int = 30,
-        population: int = 300,
-        elite: int = 30,
-    ) -> np.ndarray:
-        """Each stroke's goals aimed at each target for the nominal ball, shape (2, P, 9).
-
-        A cross-entropy search per stroke s and target k, all in one batch per iteration: from the
-        demonstration's goals and ``initial_std``, ``population`` goal vectors are played against
-        the nominal ball (arrival at ``racket_start``) and the mean and standard deviation are
-        refitted to the ``elite`` cheapest, for ``iterations`` rounds. Cost: the distance of the
-        landing point from t_k if the ball lands on the opponent's half, else 5 − r (r the
-        reward), plus 10 · v_lim (joint limits stay respected). The result is the final mean.
-        With the defaults (54,000 rollouts, about 3 s) the backhand lands within 0.05–0.11 m of
-        the far corners and 0.02 m of the centre, the forehand 0.02 m from the centre but only
-        0.26–0.31 m from the corners (its returns reach no deeper than y ≈ 1.07 m; a search with
-        2000 × 40 samples gets no closer than 0.2 m).
-        """
-        rng = check_rng(rng)
-        S, P = len(self.strokes), self.targets.shape[0]
-        goals = np.stack([s.goal for s in self.strokes])  # (S, 9)
-        mean = np.repeat(goals[:, None], P, axis=1)  # (S, P, 9)
-        std = np.broadcast_to(self.initial_std, (S, P, 9)).copy()
-        stroke = np.repeat(np.arange(S), P * population)
-        aim = np.broadcast_to(self.targets[None, :, None], (S, P, population, 2)).reshape(-1, 2)
-        contexts = np.repeat(self.launch_velocities(self.racket_start[None]), stroke.size, axis=0)
-        for _ in range(int(iterations)):
-            noise = rng.standard_normal((S, P, population, 9))
-            thetas = mean[:, :, None] + std[:, :, None] * noise  # (S, P, n, 9)
-            # the analytic model whatever the simulator (54,000 rollouts: not for MuJoCo)
-            r, d = self._evaluate_analytic(contexts, thetas.reshape(-1, 9), stroke, paths=False)
-            dist = np.linalg.norm(np.nan_to_num(d["landing"]) - aim, axis=1)
-            cost = np.where(d["landed"], dist, 5.0 - r) + 10.0 * d["joint_violation"]
-            best = np.argsort(cost.reshape(S, P, population), axis=2)[:, :, :elite]
-            chosen = np.take_along_axis(thetas, best[..., None], axis=2)  # (S, P, elite, 9)
-            mean = chosen.mean(axis=2)
-            std = 0.5 * std + 0.5 * chosen.std(axis=2)  # smoothed: no premature collapse
-        return mean
-
     def initial_policy(
         self, K: int, rng: np.random.Generator, *, jitter: float = 0.5
     ) -> GaussianMixturePolicy:
         """K sub-policies alternating forehand (even j) and backhand (odd j), ``groups`` = j mod 2.
 
-        Means: by default (``initial_means="demonstrations"``) every sub-policy starts at its
-        stroke's demonstration goals plus ``jitter`` · ``initial_std`` · N(0, I); with
-        ``initial_means="aimed"``, sub-policy j of stroke s = j mod 2 is the m-th of its stroke
-        (m = j // 2), and for m < P its mean is the stroke's goals aimed at target m
-        (:meth:`aimed_goals`, searched with ``rng``); the others start at the demonstration's
-        goals plus ``jitter`` ·
+        Means: every sub-policy starts at its stroke's demonstration goals plus ``jitter`` ·
         ``initial_std`` · N(0, I) (so that the sub-policies of a stroke are not identical). No
         context dependence; covariance diag(``initial_std``²); uniform gating.
         """
-        if int(K) != K or K < 1:
-            raise ValueError(f"K must be an integer ≥ 1, got {K!r}")
+        K = check_count(K, "K")
         rng = check_rng(rng)
         jitter = check_positive(jitter, "jitter", allow_zero=True)
-        K = int(K)
         S = len(self.strokes)
         groups = np.arange(K) % S
         goals = np.stack([s.goal for s in self.strokes])[groups]
         means = goals + jitter * self.initial_std * rng.standard_normal((K, 9))
-        if self.initial_means == "aimed":
-            m = np.arange(K) // S
-            aimed = m < self.targets.shape[0]
-            if np.any(aimed):
-                table = self.aimed_goals(rng)  # (S, P, 9)
-                means[aimed] = table[groups[aimed], m[aimed]]
         return GaussianMixturePolicy.from_means(
             means, np.diag(self.initial_std**2), dim_context=self.dim_context, groups=groups
         )
