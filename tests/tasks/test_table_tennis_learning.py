@@ -36,7 +36,7 @@ def check_learning(arrays: list[dict[str, np.ndarray]], landed_bar: float, targe
 
 
 def test_ladips_learns_to_return_balls_short():
-    """Shortened form: 1 trial × 30 iterations raises the landed share from 0.03 to over 50 % (0.76)."""
+    """Shortened form: 1 trial × 30 iterations raises the landed share from 0.03 to over 50 % (0.87)."""
     check_learning(learn(1, 30), 0.5, 0)
 
 
