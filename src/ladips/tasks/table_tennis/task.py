@@ -167,8 +167,9 @@ class TableTennis:
         Landing point of the demonstrations' nominal return: (0, 1.01), the point of the
         opponent's half equidistant (0.71 m) from the three default targets, so that the
         demonstrations favour none of them. The first version aimed at (0, 0.75), 0.45 m from the
-        centre target and 0.84 m from the corners: from there every sub-policy converged on the
-        centre target in 10 trials (docs/table_tennis.md, "Initial policy").
+        centre target and 0.84 m from the corners: from there LaDiPS reached the centre target
+        only, in 10 trials; from (0, 1.01) two or more targets in 12 of 20 (docs/table_tennis.md,
+        "Initial policy").
     return_time : float
         Flight time of the demonstrations' nominal return (0.55 s).
     base_weight : float
