@@ -13,7 +13,9 @@ def test_check_count_accepts_integers_from_one(value):
     assert out == value and type(out) is int
 
 
-@pytest.mark.parametrize("value", [0, -2, 2.5, True, float("nan"), float("inf"), "3", None])
+@pytest.mark.parametrize(
+    "value", [0, -2, 2.5, True, np.True_, float("nan"), float("inf"), "3", None]
+)
 def test_check_count_refuses_with_the_name(value):
     with pytest.raises(ValueError, match=r"^threads must be an integer ≥ 1, got"):
         check_count(value, "threads")

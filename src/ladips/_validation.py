@@ -73,9 +73,9 @@ def check_rng(rng: object, name: str = "rng") -> np.random.Generator:
 
 
 def check_count(value: object, name: str) -> int:
-    """Return ``value`` as int after checking that it is an integer ≥ 1 (``True`` is refused)."""
+    """Return ``value`` as int after checking that it is an integer ≥ 1 (booleans are refused)."""
     try:
-        ok = not isinstance(value, bool) and int(value) == value and value >= 1  # type: ignore[call-overload, operator]
+        ok = not isinstance(value, bool | np.bool_) and int(value) == value and value >= 1  # type: ignore[call-overload, operator]
     except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:

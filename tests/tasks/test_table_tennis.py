@@ -256,3 +256,17 @@ def test_stroke_rewards_tiers() -> None:
     np.testing.assert_allclose(r2, [-12.0, -12.2, -2.5, -12.0])
     with pytest.raises(ValueError, match="worst"):
         stroke_rewards(hit, landed, cross, miss, violation, targets, 2.0, diverged=hit)
+
+
+def test_the_strokes_do_not_depend_on_the_blas_threads() -> None:
+    """The stroke design (SLSQP, imitation) runs on one BLAS thread: with two threads the designed
+    goals moved by 8e-7, enough for learning to take other paths."""
+    from threadpoolctl import threadpool_limits
+
+    tasks = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads):
+            tasks.append(TableTennis())
+    for a, b in zip(*(t.strokes for t in tasks), strict=True):
+        np.testing.assert_array_equal(a.weights, b.weights)
+        np.testing.assert_array_equal(a.goal, b.goal)

@@ -110,7 +110,11 @@ def sigterm_raises() -> Iterator[None]:
 
 @contextlib.contextmanager
 def single_threaded() -> Iterator[None]:
-    """Limit BLAS (threadpoolctl) and numba to one thread inside the block, restoring them after."""
+    """Limit BLAS (threadpoolctl) and numba to one thread inside the block, restoring them after.
+
+    Blocks nest. BLAS limits are process-wide and numba's are per thread, so the block is not meant
+    for several Python threads at once (no backend does that: trials run in processes).
+    """
     numba = sys.modules.get("numba")
     previous = numba.get_num_threads() if numba is not None else None
     with threadpool_limits(limits=1):

@@ -134,10 +134,9 @@ class DMP:
         overlap: float = 0.8,
         int_dt: float = 1e-3,
     ) -> None:
-        n_dims = check_count(n_dims, "n_dims")
         if int(n_basis) != n_basis or n_basis < 2:
             raise ValueError(f"n_basis must be an integer ≥ 2, got {n_basis!r}")
-        self.n_dims = n_dims
+        self.n_dims = check_count(n_dims, "n_dims")
         self.n_basis = int(n_basis)
         self.execution_time = check_positive(execution_time, "execution_time")
         self.dt = check_positive(dt, "dt")

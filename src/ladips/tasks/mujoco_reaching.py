@@ -128,12 +128,10 @@ class MujocoArm(LazySimulation):
         self.kp = arm._gain(kp, "kp")
         self.kd = arm._gain(kd, "kd")
         self.control_dt = check_positive(control_dt, "control_dt")
-        substeps = check_count(substeps, "substeps")
-        self.substeps = substeps
+        self.substeps = check_count(substeps, "substeps")
         self.timestep = self.control_dt / self.substeps
         self.max_velocity = check_positive(max_velocity, "max_velocity")
-        threads = check_count(threads, "threads")
-        self.threads = threads
+        self.threads = check_count(threads, "threads")
         self.markers = None if markers is None else check_array(markers, "markers", (None, 2))
         self.xml = arm.to_mjcf(
             timestep=self.timestep,

@@ -187,8 +187,7 @@ class PlanarReaching:
         if physics == "mujoco" and tracking == "ideal":
             raise ValueError("physics='mujoco' simulates tracking: it needs tracking='dynamics'")
         self.physics = physics
-        threads = check_count(threads, "threads")
-        self.threads = threads
+        self.threads = check_count(threads, "threads")
         self._mujoco_arm: Any = None
         self.via_points = check_array(via_points, "via_points", (None, 2))
         if self.via_points.shape[0] < 1:
@@ -202,8 +201,7 @@ class PlanarReaching:
                 f"via_step must be an integer in [0, {self.n_steps}], got {via_step!r}"
             )
         self.via_step = int(via_step)
-        substeps = check_count(substeps, "substeps")
-        self.substeps = substeps
+        self.substeps = check_count(substeps, "substeps")
         self.control_dt = check_positive(control_dt, "control_dt")
         self.weight_scale = check_positive(weight_scale, "weight_scale")
         self.max_velocity = check_positive(max_velocity, "max_velocity")

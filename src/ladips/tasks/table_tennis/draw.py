@@ -474,7 +474,7 @@ def render_subpolicies(
     active = np.flatnonzero(policy.active(contexts))
     if not active.size:
         return []
-    k, m = active.size, min(int(candidates), contexts.shape[0])
+    k, m = active.size, min(candidates, contexts.shape[0])
     gating = policy.gating_probs(contexts)  # (n, K)
     order = np.argsort(-gating[:, active], axis=0, kind="stable")[:m].T  # (k, m) context indices
     means = policy.means(contexts)  # (n, K, 9)

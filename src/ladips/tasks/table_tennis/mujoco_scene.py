@@ -316,8 +316,7 @@ class MujocoTableTennis(LazySimulation):
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"timestep must divide the control step {task.dt}, got {timestep!r}")
         self.substeps = round(ratio)
-        threads = check_count(threads, "threads")
-        self.threads = threads
+        self.threads = check_count(threads, "threads")
         self.max_ball_speed = check_positive(max_ball_speed, "max_ball_speed")
         self.max_joint_speed = check_positive(max_joint_speed, "max_joint_speed")
         self.post_segment = check_positive(post_segment, "post_segment")

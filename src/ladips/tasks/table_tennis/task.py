@@ -55,6 +55,7 @@ from pathlib import Path
 from typing import Any, Literal, overload
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..._validation import check_array, check_count, check_positive, check_rng
 from ...policy import GaussianMixturePolicy
@@ -165,7 +166,7 @@ class TableTennis:
         Targets on the opponent's half.
     aim : array, shape (2,)
         Landing point of the demonstrations' nominal return: (0, 1.01), the point of the
-        opponent's half equidistant (0.71 m) from the three default targets, so that the
+        opponent's half equidistant (0.71 m, to 2 mm) from the three default targets, so that the
         demonstrations favour none of them. The first version aimed at (0, 0.75), 0.45 m from the
         centre target and 0.84 m from the corners: from there LaDiPS reached the centre target
         only, in 10 trials; from (0, 1.01) two or more targets in 12 of 20 (docs/table_tennis.md,
@@ -176,7 +177,8 @@ class TableTennis:
         Weight of the base joints relative to the arm's in the demonstrations' hit velocity
         (:func:`~ladips.tasks.table_tennis.strokes.design_stroke`): 15, so that the strokes swing
         mostly with the arm. The first version's 10 keeps the forehand's back swing inside the
-        base's y limit for the return to (0, 0.75) only; to (0, 1.01) it overshoots by 0.019 m.
+        base's y limit for the return to (0, 0.75) only; to (0, 1.01) it overshoots by 0.019 m
+        (with 15 it stays 4 mm inside).
     stroke_time : float
         Duration of a stroke (1.0 s).
     n_basis, alpha_s, regularization : int, float, float
@@ -193,9 +195,8 @@ class TableTennis:
         Standard deviations of the initial policy (:meth:`initial_policy`): 0.25 m for the base's
         x, 0.1 m for its y and z, 0.1 rad for the arm's joints. The base's x must explore the whole
         ±0.425 m range of arrival points: with the first version's 0.03 m for the base and 0.05 rad
-        for the arm, LaDiPS with the paper's settings never learned to follow the ball (hit rate
-        19–20 % after 100 iterations, 2 trials; see docs/table_tennis.md, "Initial policy").
-
+        for the arm, LaDiPS with the paper's settings never learned to follow the ball (landing
+        rate 0.19 after 100 iterations, 2 trials; see docs/table_tennis.md, "Initial policy").
     reach_radius, reach_share : float
         A sub-policy *reaches* a target when at least ``reach_share`` (0.5) of the balls it plays
         land within ``reach_radius`` (0.2 m) of it (the results table, :meth:`summary_metrics`).
@@ -316,9 +317,8 @@ class TableTennis:
         self.reach_share = check_positive(reach_share, "reach_share")
         if physics not in ("analytic", "mujoco"):
             raise ValueError(f"physics must be 'analytic' or 'mujoco', got {physics!r}")
-        threads = check_count(threads, "threads")
         self.simulator = physics
-        self.threads = threads
+        self.threads = check_count(threads, "threads")
         self._mujoco_scene: Any = None
         if self.reach_share > 1:
             raise ValueError(f"reach_share must be in (0, 1], got {reach_share!r}")
@@ -333,23 +333,26 @@ class TableTennis:
         self.n_basis = self.dmp.n_basis
         self.times = self.dmp.times
         self.n_steps = self.dmp.n_steps  # control steps of a stroke (T = n_steps + 1 grid points)
-        self.strokes: tuple[Stroke, ...] = tuple(
-            design_stroke(
-                name,
-                physics=self.physics,
-                robot=self.robot,
-                dmp=self.dmp,
-                launch_position=self.launch_position,
-                racket_start=self.racket_start,
-                arrival_time=self.arrival_time,
-                aim=self.aim,
-                return_time=self.return_time,
-                base_weight=self.base_weight,
-                restitution=self.restitution,
-                regularization=regularization,
+        # one BLAS thread: threaded sums change the designed strokes by up to 8e-7 (SLSQP), and
+        # learning amplifies that; so the task is the same wherever it is built
+        with threadpool_limits(limits=1):
+            self.strokes: tuple[Stroke, ...] = tuple(
+                design_stroke(
+                    name,
+                    physics=self.physics,
+                    robot=self.robot,
+                    dmp=self.dmp,
+                    launch_position=self.launch_position,
+                    racket_start=self.racket_start,
+                    arrival_time=self.arrival_time,
+                    aim=self.aim,
+                    return_time=self.return_time,
+                    base_weight=self.base_weight,
+                    restitution=self.restitution,
+                    regularization=regularization,
+                )
+                for name in STROKE_NAMES
             )
-            for name in STROKE_NAMES
-        )
         self._offset = np.stack([s.offset[0] for s in self.strokes])  # (2, T, 9)
         self._gain = self.strokes[0].gain[0].copy()  # (T,)
         self._offset_vel = np.stack([s.offset[1] for s in self.strokes])
