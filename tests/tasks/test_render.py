@@ -11,16 +11,9 @@ import pytest
 
 from ladips.tasks import PlanarReaching
 
-pytest.importorskip("mujoco")
-pytest.importorskip("PIL")
-from ladips.tasks import render
+from ._gl import require_offscreen_gl
 
-if not render.gl_available():
-    pytest.skip(
-        "no offscreen OpenGL backend (install libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0, "
-        "as .ci/run does, or set MUJOCO_GL)",
-        allow_module_level=True,
-    )
+render = require_offscreen_gl()
 
 
 @pytest.fixture(scope="module")

@@ -9,17 +9,10 @@ import pytest
 
 from ladips.tasks.table_tennis import TableTennis
 
-pytest.importorskip("mujoco")
-pytest.importorskip("PIL")
-pytest.importorskip("gymnasium")
-from ladips.tasks import render
+from ._gl import require_offscreen_gl
 
-if not render.gl_available():
-    pytest.skip(
-        "no offscreen OpenGL backend (install libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0, "
-        "as .ci/run does, or set MUJOCO_GL)",
-        allow_module_level=True,
-    )
+pytest.importorskip("gymnasium")
+render = require_offscreen_gl()
 
 
 @pytest.fixture(scope="module")

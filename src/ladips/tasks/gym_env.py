@@ -335,7 +335,13 @@ class TableTennisEnv(EpisodicTaskEnv):
 
     def _render_frame(self, width: int, height: int) -> np.ndarray:
         """The last stroke at the hit with the ball's path, or the start after a reset."""
-        from .table_tennis.draw import at_time, render_frames, rollouts, stroke_caption
+        from .table_tennis.draw import (
+            render_frames,
+            render_stroke,
+            rollouts,
+            shown_time,
+            stroke_caption,
+        )
 
         task = self.task
         if self._last is None:
@@ -354,17 +360,9 @@ class TableTennisEnv(EpisodicTaskEnv):
         _, details = task.evaluate(context[None], action[None], component, return_details=True)
         caption = f"{self.stroke}: {stroke_caption(task, details, 0)}"
         stroke = rollouts(task, context[None], action[None], component, [caption])[0]
-        t = stroke.hit_time if np.isfinite(stroke.hit_time) else task.arrival_time
-        q, ball = at_time(task, stroke, t)
-        return render_frames(
-            task,
-            q[None],
-            ball[None],
-            paths=[stroke.ball],
-            width=width,
-            height=height,
-            labels=[caption],
-        )[0]
+        return render_stroke(
+            task, stroke, shown_time(task, stroke), caption, width=width, height=height
+        )
 
     def _rollout(self, context: np.ndarray, action: np.ndarray) -> tuple[float, dict[str, Any]]:
         from .table_tennis import OUTCOMES

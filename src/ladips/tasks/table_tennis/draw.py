@@ -44,8 +44,10 @@ __all__ = [
     "draw_figures",
     "draw_strokes",
     "render_frames",
+    "render_stroke",
     "render_subpolicies",
     "select_strokes",
+    "shown_time",
 ]
 
 _VIEW = {"elev": 18.0, "azim": -120.0}
@@ -418,6 +420,21 @@ def render_frames(
     return np.stack(frames)
 
 
+def shown_time(task: TableTennis, stroke: Stroke3D) -> float:
+    """When a picture shows ``stroke``: at its hit, or at the nominal arrival time if it missed."""
+    return stroke.hit_time if np.isfinite(stroke.hit_time) else task.arrival_time
+
+
+def render_stroke(
+    task: TableTennis, stroke: Stroke3D, t: float, caption: str, *, width: int, height: int
+) -> np.ndarray:
+    """One MuJoCo frame (H, W, 3) of ``stroke`` at time ``t`` with the ball's whole path."""
+    q, ball = at_time(task, stroke, t)
+    return render_frames(
+        task, q[None], ball[None], paths=[stroke.ball], width=width, height=height, labels=[caption]
+    )[0]
+
+
 def stroke_caption(task: TableTennis, details: Mapping[str, np.ndarray], i: int) -> str:
     """What row ``i`` of :meth:`TableTennis.evaluate`'s details did: "lands 0.12 m from target 2",
     "net", "out", "own half" or "miss"."""
@@ -491,20 +508,11 @@ def render_subpolicies(
     strokes = rollouts(task, contexts[pick], thetas, active, labels)
     written = []
     for j, stroke in zip(active, strokes, strict=True):
-        t = stroke.hit_time if np.isfinite(stroke.hit_time) else task.arrival_time
-        q, ball = at_time(task, stroke, t)
+        t = shown_time(task, stroke)
         caption = f"{stroke.label}; t = {t:.2f} s" + (
             " (hit)" if np.isfinite(stroke.hit_time) else ""
         )
-        picture = render_frames(
-            task,
-            q[None],
-            ball[None],
-            paths=[stroke.ball],
-            width=width,
-            height=height,
-            labels=[caption],
-        )[0]
+        picture = render_stroke(task, stroke, t, caption, width=width, height=height)
         written.append(write_png(out / f"subpolicy_{j}.png", picture))
     times = frame_time * np.arange(round(duration / frame_time) + 1)
     video = []
