@@ -114,14 +114,9 @@ def test_racket_restitution_is_calibrated(tasks) -> None:
 
 
 def _agreement(tasks, policy, n: int) -> tuple[float, np.ndarray]:
-    fast, mj = tasks
-    contexts, thetas, components = _samples(fast, policy, n, seed=3)
-    _, d_fast = fast.evaluate(contexts, thetas, components, return_details=True)
-    _, d_mj = mj.evaluate(contexts, thetas, components, return_details=True)
-    assert not d_mj["diverged"].any()
-    agree = float(np.mean(d_fast["hit"] == d_mj["hit"]))
-    both = np.isfinite(d_fast["landing"][:, 0]) & np.isfinite(d_mj["landing"][:, 0])
-    return agree, np.linalg.norm(d_fast["landing"] - d_mj["landing"], axis=1)[both]
+    out = ms.compare_simulators(*tasks, *_samples(tasks[0], policy, n, seed=3))
+    assert out["diverged"] == 0
+    return out["agreement"], out["landing_difference"]
 
 
 @pytest.mark.slow
@@ -142,19 +137,10 @@ def test_simulators_agree(tasks, demo_policy) -> None:
 @pytest.mark.slow
 def test_landing_agrees_for_strokes_that_follow_the_ball(tasks) -> None:
     """Many hits: the demonstrations with the base's x goal following the arrival point."""
-    fast, mj = tasks
-    rng = np.random.default_rng(1)
-    arrival = fast.arrival_points(200, rng)
-    contexts = fast.launch_velocities(arrival)
-    components = rng.integers(0, 2, 200)
-    thetas = np.stack([s.goal for s in fast.strokes])[components]
-    thetas[:, 0] += (arrival[:, 0] - fast.racket_start[0]) / fast._gain[round(0.7 / fast.dt)]
-    thetas += 0.2 * fast.initial_std * rng.standard_normal((200, 9))
-    _, d_fast = fast.evaluate(contexts, thetas, components, return_details=True)
-    _, d_mj = mj.evaluate(contexts, thetas, components, return_details=True)
-    both = np.isfinite(d_fast["landing"][:, 0]) & np.isfinite(d_mj["landing"][:, 0])
-    assert both.sum() > 100
-    assert np.median(np.linalg.norm(d_fast["landing"] - d_mj["landing"], axis=1)[both]) < 0.10
+    strokes = ms.following_strokes(tasks[0], 200, np.random.default_rng(1))
+    landing = ms.compare_simulators(*tasks, *strokes)["landing_difference"]
+    assert landing.size > 100
+    assert np.median(landing) < 0.10
 
 
 def test_faults_are_flagged_not_scored(tasks, demo_policy) -> None:

@@ -75,6 +75,8 @@ __all__ = [
     "TABLE_CONTACT",
     "MujocoRollouts",
     "MujocoTableTennis",
+    "compare_simulators",
+    "following_strokes",
     "scene_mjcf",
 ]
 
@@ -855,3 +857,50 @@ def measure_racket_restitution(
         v_in, v_out = _crossing_velocities(z, v, level)
         out[p] = -v_out[2] / v_in[2]
     return out
+
+
+def following_strokes(
+    task: TableTennis, n: int, rng: np.random.Generator, *, noise: float = 0.2
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Strokes that follow the ball: contexts (n, 3), goals (n, 9) and sub-policies (n,) 0 or 1.
+
+    Each ball gets a random stroke's demonstration goals with the base's x goal moved by the
+    arrival point's offset (through the DMP's gain at the arrival time), plus ``noise`` ·
+    ``initial_std`` · N(0, I): many hits, many near the racket's rim (docs/table_tennis.md,
+    "MuJoCo reference scene").
+    """
+    arrival = task.arrival_points(n, rng)
+    contexts = task.launch_velocities(arrival)
+    components = rng.integers(0, 2, n)
+    thetas = np.stack([s.goal for s in task.strokes])[components]
+    gain = task.strokes[0].gain[0][round(task.arrival_time / task.dt)]
+    thetas[:, 0] += (arrival[:, 0] - task.racket_start[0]) / gain
+    thetas += noise * task.initial_std * rng.standard_normal((n, 9))
+    return contexts, thetas, components
+
+
+def compare_simulators(
+    analytic: TableTennis,
+    simulated: TableTennis,
+    contexts: np.ndarray,
+    thetas: np.ndarray,
+    components: np.ndarray,
+) -> dict[str, Any]:
+    """The same strokes in the analytic model and in MuJoCo.
+
+    Returns ``agreement`` (share of strokes both call a hit or both a miss), ``hits`` (analytic,
+    MuJoCo), ``landing_difference`` (m, for the balls both land on the table), ``longer`` (mean
+    y-offset of MuJoCo's landing from the analytic one, m) and ``diverged`` (MuJoCo rollouts
+    flagged unhealthy).
+    """
+    _, a = analytic.evaluate(contexts, thetas, components, return_details=True)
+    _, b = simulated.evaluate(contexts, thetas, components, return_details=True)
+    both = np.isfinite(a["landing"][:, 0]) & np.isfinite(b["landing"][:, 0])
+    offset = (b["landing"] - a["landing"])[both]
+    return {
+        "agreement": float(np.mean(a["hit"] == b["hit"])),
+        "hits": (int(a["hit"].sum()), int(b["hit"].sum())),
+        "landing_difference": np.linalg.norm(offset, axis=1),
+        "longer": float(offset[:, 1].mean()) if offset.size else float("nan"),
+        "diverged": int(np.sum(b["diverged"])),
+    }
