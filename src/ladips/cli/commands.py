@@ -31,6 +31,15 @@ def _executor_options(args: argparse.Namespace) -> dict[str, Any]:
     return {"address": args.address}
 
 
+def _announcer(prog: str) -> Any:
+    """Prints the runner's line on how the cores are shared, once, on stderr."""
+
+    def announce(line: str) -> None:
+        print(f"{prog}: {line}", file=sys.stderr)
+
+    return announce
+
+
 def _failure_line(prog: str, folder: Path, index: int, message: str) -> str:
     """``<prog>: trial N failed: ...``, pointing to the traceback when the status file holds one."""
     from ..experiments.checkpoint import read_status
@@ -107,6 +116,8 @@ def run(args: argparse.Namespace, flags: Flags) -> int:
         restart=args.restart,
         progress=not args.no_progress,
         checkpoint_every=args.checkpoint_every,
+        tensorboard=args.tensorboard,
+        announce=_announcer("ladips run"),
     )
     status = _report([outcome], "ladips run")
     if outcome.completed:
@@ -177,9 +188,12 @@ def sweep(args: argparse.Namespace) -> int:
         backend=args.backend,
         executor_options=_executor_options(args),
         workers=args.workers or None,
+        rollout_workers=args.rollout_workers,
         restart=args.restart,
         progress=not args.no_progress,
         checkpoint_every=args.checkpoint_every,
+        tensorboard=args.tensorboard,
+        announce=_announcer("ladips sweep"),
     )
     status = _report(result.outcomes, "ladips sweep")
     failed = sum(len(v) for v in result.failed.values())
@@ -229,7 +243,7 @@ def table(args: argparse.Namespace) -> int:
 def reproduce(args: argparse.Namespace, argv: Sequence[str], flags: Flags) -> int:
     """``ladips reproduce``: the paper's configurations of a task, figures and table."""
     from ..experiments.reproduce import reproduce as run_paper
-    from ..experiments.runner import default_backend
+    from ..experiments.runner import default_backend, default_run_options
 
     overrides: dict[str, Any] = {
         name: getattr(args, name)
@@ -239,8 +253,13 @@ def reproduce(args: argparse.Namespace, argv: Sequence[str], flags: Flags) -> in
     options = task_options(args, flags, TASKS[args.task])
     if options:
         overrides["task_options"] = options
+    if args.rollout_workers is not None:
+        overrides["rollout_workers"] = args.rollout_workers
     out = args.out or Path("runs") / f"reproduce_{args.task}"
-    with default_backend(args.backend, **_executor_options(args)):
+    run_options = default_run_options(
+        tensorboard=args.tensorboard, announce=_announcer("ladips reproduce")
+    )
+    with default_backend(args.backend, **_executor_options(args)), run_options:
         result = run_paper(
             args.task,
             out,

@@ -166,6 +166,7 @@ def config_from_args(args: argparse.Namespace, flags: Flags) -> ExperimentConfig
         seed=args.seed,
         eval_samples=args.eval_samples,
         workers=args.workers,
+        rollout_workers=args.rollout_workers or 1,
         nonfinite=args.nonfinite,
         label=args.label,
     )

@@ -151,7 +151,22 @@ def _add_execution(p: argparse.ArgumentParser) -> None:
         "--workers",
         type=_int,
         default=0,
-        help="parallel trial processes (0 = all cores, 1 = in this process)",
+        help="parallel trial processes (0 = all cores, 1 = in this process; with "
+        "--rollout-workers R: all cores / R)",
+    )
+    g.add_argument(
+        "--rollout-workers",
+        type=_positive,
+        metavar="N",
+        help="processes (--backend ray: Ray actors) that evaluate each batch of a trial's "
+        "rollouts; the results are the same (default 1: the trial's own process)",
+    )
+    g.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="write each trial's per-iteration metrics as TensorBoard event files into "
+        "OUT/tensorboard/ while it runs (tensorboard --logdir runs/; pip install "
+        "'ladips[tensorboard]')",
     )
     g.add_argument(
         "--restart",

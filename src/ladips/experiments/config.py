@@ -74,7 +74,7 @@ __all__ = [
 
 _FORMAT = "ladips.ExperimentConfig/1"
 
-_NOT_HASHED = ("trials", "workers", "label")
+_NOT_HASHED = ("trials", "workers", "rollout_workers", "label")
 """Fields that change neither any trial's numbers nor which seed a trial gets."""
 
 
@@ -314,6 +314,10 @@ class ExperimentConfig:
         naming the samples (default), or drop them (counted in the metric ``tell_dropped``).
     workers : int
         Parallel trials; 0 = all cores. Does not change any result.
+    rollout_workers : int
+        Processes (or Ray actors) that evaluate each batch of one trial, ≥ 1 (1 = in the trial's
+        process; :class:`~ladips.experiments.rollouts.ParallelEvaluation`). Does not change any
+        result.
     label : str
         Name in legends and tables; default derived from the algorithm and α.
     """
@@ -331,6 +335,7 @@ class ExperimentConfig:
     eval_samples: int = DEFAULT_EVAL_SAMPLES
     nonfinite: str = "raise"
     workers: int = 0
+    rollout_workers: int = 1
     label: str = ""
 
     def __post_init__(self) -> None:
@@ -342,6 +347,7 @@ class ExperimentConfig:
         seed = _check_int(self.seed, "seed", 0)
         eval_samples = _check_int(self.eval_samples, "eval_samples", 1)
         workers = _check_int(self.workers, "workers", 0)
+        rollout_workers = _check_int(self.rollout_workers, "rollout_workers", 1)
         _check_choice(self.nonfinite, "nonfinite", NONFINITE_CHOICES)
         if not isinstance(self.label, str):
             raise ConfigError(f"label must be a string, got {self.label!r}")
@@ -351,6 +357,7 @@ class ExperimentConfig:
             seed=seed,
             eval_samples=eval_samples,
             workers=workers,
+            rollout_workers=rollout_workers,
             **budget,
         )
         for name, value in resolved.items():
@@ -441,8 +448,8 @@ class ExperimentConfig:
     def trial_hash(self) -> str:
         """Stable hash of everything a trial's numbers depend on.
 
-        ``trials``, ``workers`` and ``label`` are left out: they change neither any trial's results nor
-        which seed a trial gets, so a run may be extended with more trials or resumed on another
+        ``trials``, ``workers``, ``rollout_workers`` and ``label`` are left out: they change neither
+        any trial's results nor which seed a trial gets, so a run may be extended with more trials or resumed on another
         machine.
         """
         data = self.to_dict()

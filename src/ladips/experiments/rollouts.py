@@ -346,9 +346,12 @@ class _LocalBackend:
         parts: Sequence[_Rows],
         todo: Sequence[int],
     ) -> dict[int, Any]:
-        futures: dict[int, Future[Any]] = {
-            j: self._pool.submit(_run_local_slice, token, recipe, method, parts[j]) for j in todo
-        }
+        futures: dict[int, Future[Any]] = {}
+        for j in todo:
+            try:
+                futures[j] = self._pool.submit(_run_local_slice, token, recipe, method, parts[j])
+            except BrokenProcessPool:  # a worker died since the last batch: replaced by the caller
+                break
         done: dict[int, Any] = {}
         for j, future in futures.items():
             try:

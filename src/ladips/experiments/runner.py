@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
 import os
 import re
 import shutil
@@ -23,10 +24,11 @@ import socket
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, cast
 
 from .._io import clean_temporary_files
 from ..tasks.protocol import Task
@@ -58,17 +60,22 @@ from .results import (
     write_run_info,
     write_trial_result,
 )
+from .rollouts import ParallelEvaluation
+from .tensorboard import MetricsWriter, require_writer, trial_log_dir
 from .trial import TrialState, finish, start_trial, step
 
 __all__ = [
+    "CoreShare",
     "ExperimentOutcome",
     "TrialBusy",
     "TrialInterrupted",
     "default_backend",
+    "default_run_options",
     "execute_trial",
     "prepare_run_folder",
     "run_experiment",
     "run_experiments",
+    "share_cores",
     "sigterm_raises",
 ]
 
@@ -145,7 +152,12 @@ def _check_every(checkpoint_every: int) -> int:
 
 
 def execute_trial(
-    config: ExperimentConfig, index: int, run_folder: str | os.PathLike, checkpoint_every: int = 1
+    config: ExperimentConfig,
+    index: int,
+    run_folder: str | os.PathLike,
+    checkpoint_every: int = 1,
+    tensorboard: bool = False,
+    rollout_backend: str = "local",
 ) -> dict[str, Any]:
     """Run (or resume, or skip if finished) trial ``index`` of ``config`` in ``run_folder``.
 
@@ -153,6 +165,13 @@ def execute_trial(
     checkpoint) — marks the trial failed with its traceback in ``status.json``; Ctrl-C and SIGTERM
     mark it interrupted. Only a trial that another live process runs (:class:`TrialBusy`) is left
     untouched.
+
+    With ``config.rollout_workers`` > 1 the trial's task evaluates each batch in that many rollout
+    workers (:class:`~ladips.experiments.rollouts.ParallelEvaluation` on ``rollout_backend``:
+    ``"local"`` processes or ``"ray"`` actors), stopped when the trial ends however it ends; the
+    results are those of the serial trial. ``tensorboard``: every iteration's metrics and phase
+    timings go to ``run_folder/tensorboard/trial_NNN`` as well
+    (:class:`~ladips.experiments.tensorboard.MetricsWriter`; a view only, not read to resume).
 
     Returns
     -------
@@ -170,12 +189,25 @@ def execute_trial(
             clean_temporary_files(folder)
             if _completed(folder, config):
                 return {"index": index, "state": "skipped", "resumed_from": None}
-            task = build_task(config)
-            state = load_checkpoint(folder, config, index)
-            resumed = None if state is None else state.iteration
-            if state is None:
-                state = start_trial(config, index, task)
-            _run_iterations(folder, state, task, every)
+            with contextlib.ExitStack() as stack:  # workers and writer end with the trial
+                task: Task = build_task(config)
+                if config.rollout_workers > 1:
+                    parallel = ParallelEvaluation(
+                        functools.partial(build_task, config),
+                        config.rollout_workers,
+                        backend=rollout_backend,
+                        local=task,
+                    )
+                    task = cast(Task, stack.enter_context(parallel))  # read-only dims
+                state = load_checkpoint(folder, config, index)
+                resumed = None if state is None else state.iteration
+                if state is None:
+                    state = start_trial(config, index, task)
+                writer = None
+                if tensorboard:
+                    log_dir = trial_log_dir(run_folder, index)
+                    writer = stack.enter_context(MetricsWriter(log_dir, start=state.iteration))
+                _run_iterations(folder, state, task, every, writer)
         except TrialBusy:
             raise
         except (KeyboardInterrupt, TrialInterrupted) as err:
@@ -189,13 +221,19 @@ def execute_trial(
     return {"index": index, "state": "completed", "resumed_from": resumed}
 
 
-def _run_iterations(folder: Path, state: TrialState, task: Task, every: int) -> None:
-    """Iterate ``state`` to the end with checkpoints and heartbeats, then write the results."""
+def _run_iterations(
+    folder: Path, state: TrialState, task: Task, every: int, writer: MetricsWriter | None = None
+) -> None:
+    """Iterate ``state`` to the end with checkpoints and heartbeats (and the iterations' metrics
+    to ``writer``), then write the results."""
     total = state.config.iterations
     write_status(folder, "running", iteration=state.iteration, iterations=total)
     beat = time.monotonic()
     while not state.done:
-        step(state, task)
+        timing: dict[str, float] = {}
+        record = step(state, task, timing)
+        if writer is not None:  # before the checkpoint: a resumed writer overwrites, never skips
+            writer.write(state.iteration - 1, record, timing)
         if state.iteration % every == 0 or state.done:
             save_checkpoint(folder, state)
         if time.monotonic() - beat >= HEARTBEAT:
@@ -278,6 +316,138 @@ def default_backend(backend: str, **options: Any) -> Iterator[None]:
         _BACKEND.reset(token)
 
 
+_RUN_OPTIONS: contextvars.ContextVar[Mapping[str, Any]] = contextvars.ContextVar(
+    "ladips_run_options", default=MappingProxyType({})
+)
+
+
+@contextlib.contextmanager
+def default_run_options(
+    *, tensorboard: bool | None = None, announce: Callable[[str], None] | None = None
+) -> Iterator[None]:
+    """Make ``tensorboard`` and ``announce`` the defaults of every :func:`run_experiments` call in
+    the block that gives none — also those made by library code such as
+    :func:`~ladips.experiments.reproduce.reproduce` (the command line's ``--tensorboard`` and its
+    line on how the cores are shared)."""
+    if tensorboard is not None and not isinstance(tensorboard, bool):
+        raise ValueError(f"tensorboard must be True or False, got {tensorboard!r}")
+    if announce is not None and not callable(announce):
+        raise ValueError(f"announce must be a callable taking one line, got {announce!r}")
+    options = {
+        k: v for k, v in (("tensorboard", tensorboard), ("announce", announce)) if v is not None
+    }
+    token = _RUN_OPTIONS.set({**_RUN_OPTIONS.get(), **options})
+    try:
+        yield
+    finally:
+        _RUN_OPTIONS.reset(token)
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    with contextlib.suppress(AttributeError, OSError):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+@dataclass(frozen=True)
+class CoreShare:
+    """How a run shares its cores (:func:`share_cores`).
+
+    Attributes
+    ----------
+    trials : int
+        Trials that run at a time.
+    rollout_workers : int
+        Rollout workers of each trial (1: the trial evaluates its rollouts itself).
+    cores : int
+        Cores of the executor (a Ray cluster: its CPUs).
+    pool : int or None
+        The size of the local pool to build (None: the executor's own size).
+    """
+
+    trials: int
+    rollout_workers: int
+    cores: int
+    pool: int | None = None
+
+    @property
+    def oversubscribed(self) -> bool:
+        """Whether trials × rollout workers exceed the cores."""
+        return self.trials * self.rollout_workers > self.cores
+
+    def line(self) -> str:
+        """``"2 trials at a time × 2 rollout workers each on 4 cores"`` (and a warning if the
+        product exceeds the cores)."""
+        text = (
+            f"{_plural(self.trials, 'trial')} at a time × "
+            f"{_plural(self.rollout_workers, 'rollout worker')} each on {_plural(self.cores, 'core')}"
+        )
+        if self.oversubscribed:
+            text += (
+                f" (oversubscribed: {self.trials * self.rollout_workers} processes compete for "
+                f"{self.cores} cores; fewer --workers or --rollout-workers would not be slower)"
+            )
+        return text
+
+
+def share_cores(
+    workers: int, rollout_workers: int, *, cores: int, trials: int, backend: str = "local"
+) -> CoreShare:
+    """The rule: trials at a time × rollout workers per trial ≤ cores.
+
+    A trial with rollout workers mostly waits for them (and they wait while it updates), so it
+    counts ``rollout_workers`` cores, not one more.
+
+    Parameters
+    ----------
+    workers : int
+        Trials at a time asked for (``--workers``; 0 = as many as the cores allow). A local pool
+        gets ``max(1, cores // rollout_workers)`` for 0; a number given is kept (and
+        :attr:`CoreShare.oversubscribed` says if it is too many). On Ray (``backend="ray"``,
+        ``cores`` the cluster's CPUs) at most ``max(1, cores // rollout_workers)`` trials run at a
+        time: the runner submits the next when one ends; a trial's own CPU is free while it waits
+        for its actors (Ray lends the CPU of a task blocked in ``ray.get``).
+    rollout_workers : int
+        Rollout workers per trial (≥ 1).
+    cores : int
+        Cores of this machine (local) or CPUs of the cluster (Ray), ≥ 1.
+    trials : int
+        Trials of the run (no more run at a time).
+    backend : str
+        The executor's name (``"ray"`` or any local one).
+
+    Raises
+    ------
+    ValueError
+        On Ray, if one trial's rollout workers need more CPUs than the cluster has (its actors
+        would wait forever).
+    """
+    if (
+        isinstance(rollout_workers, bool)
+        or not isinstance(rollout_workers, int)
+        or rollout_workers < 1
+    ):
+        raise ValueError(f"rollout_workers must be an integer ≥ 1, got {rollout_workers!r}")
+    if backend == "ray":
+        if rollout_workers > cores:
+            raise ValueError(
+                f"rollout_workers: {rollout_workers} Ray actors per trial need "
+                f"{rollout_workers} CPUs; the cluster has {cores}"
+            )
+        at_once = cores if rollout_workers == 1 else max(1, cores // rollout_workers)
+        return CoreShare(max(1, min(at_once, trials)), rollout_workers, cores)
+    pool = None
+    at_once = workers or cores
+    if workers == 0 and rollout_workers > 1:
+        pool = at_once = max(1, cores // rollout_workers)
+    return CoreShare(max(1, min(at_once, trials)), rollout_workers, cores, pool)
+
+
 class _Progress:
     """An overall bar and one bar per running trial, updated from the status files by a thread."""
 
@@ -356,9 +526,12 @@ def run_experiments(
     backend: str | None = None,
     executor_options: Mapping[str, Any] | None = None,
     workers: int | None = None,
+    rollout_workers: int | None = None,
     restart: bool = False,
     progress: bool = True,
     checkpoint_every: int = 1,
+    tensorboard: bool | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> list[ExperimentOutcome]:
     """Run every unfinished trial of several experiments on one executor.
 
@@ -376,13 +549,25 @@ def run_experiments(
     executor_options : mapping, optional
         Options of the backend (``"ray"``: ``address``); default those of :func:`default_backend`.
     workers : int, optional
-        Default: the first configuration's ``workers`` (0 = all cores).
+        Default: the first configuration's ``workers`` (0 = all cores; with rollout workers, as
+        many trials as the cores hold, :func:`share_cores`).
+    rollout_workers : int, optional
+        Rollout workers per trial for every configuration (not hashed: the results are the same);
+        default each configuration's ``rollout_workers``. On a Ray executor they are Ray actors,
+        else local processes.
     restart : bool
         Discard earlier trials in the folders instead of resuming them.
     progress : bool
         Show progress bars (tqdm; off when stderr is not a terminal).
     checkpoint_every : int
         Checkpoint every this many iterations (1 = every iteration).
+    tensorboard : bool, optional
+        Write each trial's per-iteration metrics as TensorBoard event files under
+        ``<folder>/tensorboard/trial_NNN`` (:mod:`ladips.experiments.tensorboard`; needs
+        ``ladips[tensorboard]``). Default: :func:`default_run_options`'s, else False.
+    announce : callable, optional
+        Called once before the trials start with one line on how the cores are shared
+        (:meth:`CoreShare.line`). Default: :func:`default_run_options`'s, else none.
 
     Returns
     -------
@@ -392,11 +577,18 @@ def run_experiments(
         and re-raises ``KeyboardInterrupt`` or :class:`TrialInterrupted`.
     """
     _check_every(checkpoint_every)
+    defaults = _RUN_OPTIONS.get()
+    tensorboard = bool(defaults.get("tensorboard", False) if tensorboard is None else tensorboard)
+    announce = defaults.get("announce") if announce is None else announce
     if executor is not None and not isinstance(executor, Executor):
         raise ValueError(
             f"executor must implement the Executor protocol (name, workers, submit, shutdown, "
             f"terminate), got {type(executor).__name__}"
         )
+    if tensorboard:
+        require_writer()
+    if rollout_workers is not None:
+        experiments = [(c.replace(rollout_workers=rollout_workers), f) for c, f in experiments]
     for config, _ in experiments:
         check_available(config)
     outcomes = []
@@ -404,16 +596,51 @@ def run_experiments(
         prepare_run_folder(folder, config, restart)
         outcomes.append(ExperimentOutcome(Path(folder), config))
     jobs = [(o.folder, o.config, i) for o in outcomes for i in range(o.config.budget.trials)]
+    most = max((config.rollout_workers for config, _ in experiments), default=1)
     own = executor is None
+    share = None
     if executor is None:
         count = experiments[0][0].workers if workers is None else workers
+        if _backend_name(backend) != "ray":  # a Ray cluster's CPUs are known once connected
+            share = share_cores(count, most, cores=_cores(), trials=len(jobs))
+            count = count if share.pool is None else share.pool
         executor = _make_executor(backend, executor_options, count)
     try:
-        _run_jobs(executor, jobs, {o.folder: o for o in outcomes}, checkpoint_every, progress)
+        if share is None:
+            share = share_cores(
+                executor.workers, most, cores=executor.workers, trials=len(jobs),
+                backend=executor.name,
+            )  # fmt: skip
+        if announce is not None:
+            announce(share.line())
+        limit = share.trials if executor.name == "ray" and most > 1 else None
+        rollout_backend = "ray" if executor.name == "ray" else "local"
+        submit = functools.partial(
+            _submit_trial, executor, checkpoint_every, tensorboard, rollout_backend
+        )
+        _run_jobs(submit, executor, jobs, {o.folder: o for o in outcomes}, progress, limit)
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
     return outcomes
+
+
+def _submit_trial(
+    executor: Executor,
+    checkpoint_every: int,
+    tensorboard: bool,
+    rollout_backend: str,
+    job: tuple[Path, ExperimentConfig, int],
+) -> Any:
+    folder, config, index = job
+    return executor.submit(
+        execute_trial, config, index, folder, checkpoint_every, tensorboard, rollout_backend
+    )
+
+
+def _backend_name(backend: str | None) -> str:
+    """The backend :func:`_make_executor` will use."""
+    return _BACKEND.get()[0] if backend is None else backend
 
 
 def _make_executor(
@@ -428,37 +655,64 @@ def _make_executor(
     return make_executor(chosen, workers, **options)
 
 
+POLL = 0.2
+"""Seconds between two looks at the running trials when the runner limits how many run at once."""
+
+
 def _run_jobs(
+    submit: Callable[[tuple[Path, ExperimentConfig, int]], Any],
     executor: Executor,
     jobs: list[tuple[Path, ExperimentConfig, int]],
     outcome_of: dict[Path, ExperimentOutcome],
-    checkpoint_every: int,
     progress: bool,
+    limit: int | None = None,
 ) -> None:
-    """Submit every (folder, configuration, trial) job, record each one's outcome; on an
-    interrupt cancel the pending jobs and stop the running ones, then re-raise."""
-    futures = []
+    """Submit every (folder, configuration, trial) job — at most ``limit`` unfinished at a time,
+    the next as one ends (None: all at once) — and record each one's outcome; on an interrupt
+    cancel the pending jobs and stop the running ones, then re-raise."""
+    futures: list[Any] = []
     try:
         with _Progress(jobs, progress):
-            for folder, config, index in jobs:
-                futures.append(
-                    executor.submit(execute_trial, config, index, folder, checkpoint_every)
-                )
-            for (folder, _, index), future in zip(jobs, futures, strict=True):
-                outcome = outcome_of[folder]
-                try:
-                    summary = future.result()
-                    outcome.completed.append(index)
-                    if isinstance(summary, dict) and summary.get("state") == "skipped":
-                        outcome.skipped.append(index)
-                except Exception as err:
-                    outcome.failed[index] = f"{type(err).__name__}: {err}"
+            if limit is None:
+                futures = [submit(job) for job in jobs]
+                for job, future in zip(jobs, futures, strict=True):
+                    _record(job, future, outcome_of)
+                return
+            running: list[int] = []
+            while len(futures) < len(jobs) or running:
+                while len(futures) < len(jobs) and len(running) < limit:
+                    running.append(len(futures))
+                    futures.append(submit(jobs[len(futures)]))
+                ended = [j for j in running if futures[j].done()]
+                for j in ended:
+                    running.remove(j)
+                    _record(jobs[j], futures[j], outcome_of)
+                if not ended:
+                    time.sleep(POLL)
+            for outcome in outcome_of.values():
+                outcome.completed.sort()
+                outcome.skipped.sort()
     except BaseException as err:
         for future in futures:
             future.cancel()
         if isinstance(err, TrialInterrupted | KeyboardInterrupt):
             executor.terminate()  # the signal reached only this process: pass it on to the workers
         raise
+
+
+def _record(
+    job: tuple[Path, ExperimentConfig, int], future: Any, outcome_of: dict[Path, ExperimentOutcome]
+) -> None:
+    """The outcome of one finished (or failed) job into its experiment's outcome."""
+    folder, _, index = job
+    outcome = outcome_of[folder]
+    try:
+        summary = future.result()
+        outcome.completed.append(index)
+        if isinstance(summary, dict) and summary.get("state") == "skipped":
+            outcome.skipped.append(index)
+    except Exception as err:
+        outcome.failed[index] = f"{type(err).__name__}: {err}"
 
 
 def run_experiment(

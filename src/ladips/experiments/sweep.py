@@ -40,7 +40,7 @@ import math
 import os
 import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -297,9 +297,12 @@ def run_sweep(
     backend: str | None = None,
     executor_options: Mapping[str, Any] | None = None,
     workers: int | None = None,
+    rollout_workers: int | None = None,
     restart: bool = False,
     progress: bool = True,
     checkpoint_every: int = 1,
+    tensorboard: bool | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> SweepOutcome:
     """Run every trial of every configuration of ``sweep`` into ``out/<point name>/``.
 
@@ -308,7 +311,8 @@ def run_sweep(
     sweep : Sweep
     out : path, optional
         Output folder; default the sweep file's ``out``.
-    backend, executor_options, workers, restart, progress, checkpoint_every
+    backend, executor_options, workers, rollout_workers, restart, progress, checkpoint_every
+    tensorboard, announce
         As in :func:`~ladips.experiments.runner.run_experiments` (one executor, one progress bar for
         the whole sweep).
 
@@ -328,9 +332,12 @@ def run_sweep(
         backend=backend,
         executor_options=executor_options,
         workers=workers,
+        rollout_workers=rollout_workers,
         restart=restart,
         progress=progress,
         checkpoint_every=checkpoint_every,
+        tensorboard=tensorboard,
+        announce=announce,
     )
     return SweepOutcome(folder, sweep, outcomes)
 

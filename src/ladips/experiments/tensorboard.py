@@ -31,7 +31,7 @@ import numpy as np
 
 from .results import trial_folder
 
-__all__ = ["EXTRA", "MetricsWriter", "scalars", "trial_log_dir"]
+__all__ = ["EXTRA", "MetricsWriter", "require_writer", "scalars", "trial_log_dir"]
 
 EXTRA = "ladips[tensorboard]"
 """The extra that installs the writer's dependency."""
@@ -49,6 +49,12 @@ def _import_tensorboardx() -> tuple[ModuleType, ModuleType, Any]:
             f"TensorBoard event files need tensorboardX: pip install '{EXTRA}'"
         ) from None
     return modules[0], modules[1], modules[2].EventsWriter
+
+
+def require_writer() -> None:
+    """Raise the ImportError naming the extra (``pip install 'ladips[tensorboard]'``) unless the
+    writer's dependency is installed (a run checks before any trial starts)."""
+    _import_tensorboardx()
 
 
 def trial_log_dir(run_folder: str | os.PathLike, index: int) -> Path:

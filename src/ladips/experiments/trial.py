@@ -57,6 +57,7 @@ from .factory import build_learner, build_task
 
 __all__ = [
     "ACTIVE_THRESHOLD",
+    "PHASES",
     "PURPOSES",
     "MetricsLog",
     "TrialResult",
@@ -243,21 +244,46 @@ def evaluate_policy(
     return {"sub_reward": rewards.reshape(K, n_per_component).mean(axis=1)}
 
 
-def step(state: TrialState, task: Task) -> dict[str, Any]:
+PHASES = ("sampling", "evaluate", "update", "evaluation")
+"""The phases of an iteration whose seconds :func:`step` reports in its ``timing`` argument."""
+
+
+class _Phases:
+    """Seconds since the previous mark, into ``timing`` (nothing without one)."""
+
+    def __init__(self, start: float, timing: dict[str, float] | None) -> None:
+        self._last, self._timing = start, timing
+
+    def mark(self, phase: str) -> None:
+        if self._timing is not None:
+            now = time.perf_counter()
+            self._timing[phase] = now - self._last
+            self._last = now
+
+
+def step(state: TrialState, task: Task, timing: dict[str, float] | None = None) -> dict[str, Any]:
     """Run one iteration (learning rollouts, update, evaluation) and record its metrics.
 
     ``n_updated``, ``n_starved`` and ``n_failed`` count the components the update changed, left
     alone for lack of weight, and failed on (from the core metrics ``updated``, ``starved``,
     ``failed``; ``n_failed`` also counts a failed gating update).
+
+    ``timing``, if given, receives the seconds of each phase (:data:`PHASES`: ``sampling`` —
+    contexts and the policy's samples —, ``evaluate`` — the learning rollouts —, ``update`` and
+    ``evaluation``); they enter no result.
     """
     start = time.perf_counter()
+    clock = _Phases(start, timing)
     config, learner, rngs = state.config, state.learner, state.rngs
     contexts = task.sample_contexts(config.budget.samples, rngs["contexts"])
     thetas, components = learner.ask(contexts, rngs["sampling"], return_components=True)
+    clock.mark("sampling")
     rewards = task.evaluate(contexts, thetas, components=components)
+    clock.mark("evaluate")
     K = learner.policy.n_components
     metrics = learner.tell(contexts, thetas, rewards, components=components)
     check_core_metrics(metrics, K)
+    clock.mark("update")
     policy = learner.policy
     evaluation = evaluate_policy(task, policy, rngs["evaluation"], config.eval_samples)
     gating = policy.gating_probs(contexts)
@@ -272,6 +298,7 @@ def step(state: TrialState, task: Task) -> dict[str, Any]:
         "n_updated": int(np.sum(metrics["updated"])),
     }
     record.update({f"tell_{key}": value for key, value in metrics.items()})
+    clock.mark("evaluation")
     state.log.append(record)
     state.iteration += 1
     state.wall_time.append(time.perf_counter() - start)
