@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -142,6 +143,7 @@ def test_killing_a_rollout_worker_during_a_trial_leaves_the_results_unchanged(
             victim = min(task.workers.pids)
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
+            time.sleep(1.0)  # the pool notices: the next batch is submitted to a broken pool
         return record
 
     monkeypatch.setattr(runner_module, "step", kill_after_the_second_iteration)
