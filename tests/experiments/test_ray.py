@@ -166,3 +166,28 @@ def test_a_worker_node_killed_mid_sweep_costs_only_its_trial_progress(cluster, t
         for index in range(config.trials):
             expected = npz_bytes(run_trial(point.config, index).arrays)
             assert _npz(tmp_path / point.name, index) == expected
+
+
+def test_rollout_workers_as_ray_actors_give_the_serial_results_and_event_files(cluster, tmp_path):
+    from .test_run_rollouts import check_events
+
+    pytest.importorskip("tensorboardX")
+    config = _config(components=3, samples=50, eval_samples=3)
+    serial = run_experiment(config, tmp_path / "serial", workers=1, progress=False)
+    lines: list[str] = []
+    with RayExecutor(address=cluster.address) as executor:
+        remote = run_experiment(
+            config.replace(rollout_workers=2),
+            tmp_path / "ray",
+            executor=executor,
+            progress=False,
+            tensorboard=True,
+            announce=lines.append,
+        )
+    # two actors of one CPU each on the two one-CPU nodes: one trial at a time, whose own CPU
+    # Ray lends to the actors while the trial waits for them
+    assert lines == ["1 trial at a time × 2 rollout workers each on 2 cores"]
+    assert serial.completed == remote.completed == [0, 1] and not remote.failed
+    for index in (0, 1):
+        assert _npz(tmp_path / "serial", index) == _npz(tmp_path / "ray", index)
+        check_events(tmp_path / "ray" / "tensorboard" / f"trial_{index:03d}", config.iterations)
