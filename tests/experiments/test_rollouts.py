@@ -19,6 +19,7 @@ from ladips._io import npz_bytes
 from ladips.experiments import ExperimentConfig, run_trial
 from ladips.experiments.executor import single_threaded
 from ladips.experiments.factory import build_task
+from ladips.experiments.registry import TASKS
 from ladips.experiments.rollouts import (
     ParallelEvaluation,
     RegisteredTask,
@@ -161,25 +162,44 @@ def test_rewards_equal_serial_for_one_to_three_slices_per_worker(pool, name, opt
             assert parallel.evaluate(*batch).tobytes() == expected
 
 
+OBSTACLE = "ladips.tasks.obstacle:PlanarObstacle"
+
+SHIPPED = [
+    (RegisteredTask("quadratic"), 29),
+    (RegisteredTask("four-optima"), 29),
+    (RegisteredTask("reaching"), 29),
+    (RegisteredTask("reaching", {"tracking": "ideal"}), 29),
+    (RegisteredTask("reaching", _mujoco(PlanarReaching)), 17),
+    (RegisteredTask("table-tennis"), 29),
+    (RegisteredTask("table-tennis", _mujoco(TableTennis)), 17),
+    (RegisteredTask(OBSTACLE), 29),
+]
+"""Every shipped task (fast and MuJoCo simulators) with a batch size that is no multiple of the
+slice alignment."""
+
+FAST = [(recipe, 17) for recipe, _ in SHIPPED if "mujoco" not in recipe.options.values()]
+"""The shipped tasks without MuJoCo, smaller batches: the default suite's shortened form."""
+
+
+def _check_shipped(workers: RolloutWorkers, cases) -> None:
+    for recipe, n in cases:
+        task = recipe()
+        batch = _batch(task, n, K=4)
+        with ParallelEvaluation(recipe, workers, local=task) as parallel:
+            rewards = parallel.evaluate(*batch)
+        assert rewards.tobytes() == _serial(task, *batch).tobytes(), recipe
+
+
+def test_every_shipped_task_without_mujoco_gives_serial_rewards_with_two_workers(pool):
+    assert {recipe.name for recipe, _ in FAST} == {*TASKS.names(), OBSTACLE}
+    _check_shipped(pool, FAST)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, 2, 3])
 def test_every_shipped_task_gives_serial_rewards_with_one_two_three_workers(workers):
-    cases = [
-        (RegisteredTask("quadratic"), 29),
-        (RegisteredTask("four-optima"), 29),
-        (RegisteredTask("reaching"), 29),
-        (RegisteredTask("reaching", {"tracking": "ideal"}), 29),
-        (RegisteredTask("reaching", _mujoco(PlanarReaching)), 17),
-        (RegisteredTask("table-tennis"), 29),
-        (RegisteredTask("table-tennis", _mujoco(TableTennis)), 17),
-    ]
     with RolloutWorkers(workers) as shared:
-        for recipe, n in cases:
-            task = recipe()
-            batch = _batch(task, n, K=4)
-            with ParallelEvaluation(recipe, shared, local=task) as parallel:
-                rewards = parallel.evaluate(*batch)
-            assert rewards.tobytes() == _serial(task, *batch).tobytes(), recipe
+        _check_shipped(shared, SHIPPED)
 
 
 @pytest.mark.slow
@@ -368,28 +388,20 @@ def ray_cluster():
         cluster.stop()
 
 
-RAY_CASES = [
-    (RegisteredTask("quadratic"), 29),
-    (RegisteredTask("reaching"), 29),
-    (RegisteredTask("table-tennis"), 29),
-]
-
-
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")
 @pytest.mark.parametrize("workers", [1, 2, 3])
-def test_ray_actors_on_two_nodes_give_serial_rewards(ray_cluster, workers):
+def test_ray_actors_on_two_nodes_give_serial_rewards_for_every_shipped_task(ray_cluster, workers):
     import ray
 
     assert sum(node["Alive"] for node in ray.nodes()) == 2
     with RolloutWorkers(workers, "ray", ray_cpus=0.5) as actors:
-        for recipe, n in RAY_CASES:
-            task = recipe()
-            batch = _batch(task, n)
-            with ParallelEvaluation(recipe, actors, local=task) as parallel:
-                assert parallel.evaluate(*batch).tobytes() == _serial(task, *batch).tobytes()
+        assert len(actors.pids) == workers
+        _check_shipped(actors, SHIPPED)
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")
 def test_a_dead_ray_actor_is_replaced_and_the_batch_gives_the_same_rewards(ray_cluster):
     recipe = RegisteredTask("reaching")
     task = recipe()
