@@ -53,13 +53,14 @@ def _time(evaluate, batch: tuple[np.ndarray, ...], repeats: int) -> float:
     return min(times)
 
 
-def _overhead(workers: int, n: int, repeats: int) -> float:
-    """Seconds per batch of ``n`` rows of a task whose rollouts cost nothing, through the workers."""
+def _overhead(workers: int, n: int, repeats: int, backend: str = "local") -> float:
+    """Seconds per batch of ``n`` rows of a task whose rollouts cost nothing, through the workers
+    (``backend`` "local" or "ray")."""
     recipe = RegisteredTask("quadratic")
     task = recipe()
     rng = np.random.default_rng(0)
     batch = (task.sample_contexts(n, rng), rng.standard_normal((n, task.dim_theta)))
-    with ParallelEvaluation(recipe, workers, local=task) as parallel:
+    with ParallelEvaluation(recipe, workers, backend=backend, local=task) as parallel:
         return _time(parallel.evaluate, batch, 10 * repeats)
 
 

@@ -95,6 +95,8 @@ def test_run_writes_its_files_and_figures(tmp_path, capsys):
         (["frobnicate"], "invalid choice"),
         (["plot", "/nonexistent/run"], "is not a run folder"),
         (["reproduce", "reaching", "--trials", "0"], "trials must be ≥ 1"),
+        (["run", "quadratic", "--rollout-workers", "0"], "--rollout-workers: must be ≥ 1, got 0"),
+        (["sweep", "x.toml", "--rollout-workers", "two"], "--rollout-workers: expected an integer"),
     ],
 )
 def test_argument_errors_exit_2_with_one_line(argv, match, capsys):
@@ -307,3 +309,54 @@ def test_each_learner_has_its_own_help_text(capsys):
     gating = "ε, bound on the expected KL of the gating update [ladips: default 0.5, in (0, inf)]"
     reweighting = "ε, bound on the KL of the sample reweighting [hireps, creps: default 0.5"
     assert f"{gating}; {reweighting}" in text
+
+
+def test_run_with_rollout_workers_and_tensorboard_says_how_it_shares_the_cores(tmp_path, capsys):
+    pytest.importorskip("tensorboardX")
+    tiny = ["quadratic", *TINY, "--no-plot"]
+    assert main(["run", *tiny, "--out", str(tmp_path / "serial")]) == 0
+    capsys.readouterr()
+    argv = ["run", *tiny, "--rollout-workers", "2", "--tensorboard", "--out", str(tmp_path / "rw")]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "ladips run: 1 trial at a time × 2 rollout workers each on" in err
+    for index in (0, 1):
+        trial = f"trial_{index:03d}"
+        assert (tmp_path / "rw" / trial / "result.npz").read_bytes() == (
+            tmp_path / "serial" / trial / "result.npz"
+        ).read_bytes()
+        assert any((tmp_path / "rw" / "tensorboard" / trial).iterdir())
+    assert not (tmp_path / "serial" / "tensorboard").exists()
+
+
+@pytest.mark.parametrize("command", ["reproduce", "sweep"])
+def test_reproduce_and_sweep_pass_rollout_workers_and_tensorboard_on(
+    command, tmp_path, monkeypatch
+):
+    import importlib
+
+    from ladips.experiments import runner
+
+    reproduce = importlib.import_module("ladips.experiments.reproduce")
+    sweep = importlib.import_module("ladips.experiments.sweep")
+    seen = {}
+
+    def fake_run_experiments(experiments, **kwargs):
+        seen["rollout_workers"] = {c.rollout_workers for c, _ in experiments}
+        seen["kwargs"] = {k: kwargs.get(k) for k in ("rollout_workers", "tensorboard")}
+        seen["defaults"] = dict(runner._RUN_OPTIONS.get())
+        return []
+
+    monkeypatch.setattr(reproduce, "run_experiments", fake_run_experiments)
+    monkeypatch.setattr(sweep, "run_experiments", fake_run_experiments)
+    flags = ["--rollout-workers", "3", "--tensorboard", "--out", str(tmp_path / "out")]
+    if command == "reproduce":
+        assert main(["reproduce", "reaching", "--trials", "1", *flags]) == 0
+        assert seen["rollout_workers"] == {3}  # the configurations' field
+        assert seen["defaults"]["tensorboard"] is True and callable(seen["defaults"]["announce"])
+    else:
+        spec = tmp_path / "s.json"
+        base = {"task": "quadratic", "trials": 1, "iterations": 2}
+        spec.write_text(json.dumps({"base": base, "grid": {"xi": [1.0, 2.0]}}))
+        assert main(["sweep", str(spec), "--no-plot", *flags]) == 0
+        assert seen["kwargs"] == {"rollout_workers": 3, "tensorboard": True}
