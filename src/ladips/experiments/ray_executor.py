@@ -2,10 +2,12 @@
 
 :class:`RayExecutor` follows the :class:`~ladips.experiments.executor.Executor` protocol, so the runner
 does with it what it does with the local pool: it submits
-:func:`~ladips.experiments.runner.execute_trial` ``(config, index, run_folder, checkpoint_every)``
-once per unfinished trial and gathers the outcomes. What travels to a worker is that call — the
-pickled :class:`~ladips.experiments.config.ExperimentConfig` (a JSON-able dict plus its registry
-entries), the trial index, the run folder's path and the checkpoint interval; the task and the learner
+:func:`~ladips.experiments.runner.execute_trial` ``(config, index, run_folder, checkpoint_every,
+tensorboard, rollout_backend)`` once per unfinished trial and gathers the outcomes. What travels to a
+worker is that call — the pickled :class:`~ladips.experiments.config.ExperimentConfig` (a JSON-able
+dict plus its registry entries), the trial index, the run folder's path, the checkpoint interval,
+whether to write TensorBoard event files and ``"ray"`` (the trial's rollout workers, if it has any,
+are Ray actors); the task and the learner
 are built on the worker from the configuration. The trial writes its checkpoints, its status file and
 its result files into the run folder exactly as in a local worker process, so the folders, resuming
 and the byte-identical ``result.npz`` are the same on both backends — and a cluster of several

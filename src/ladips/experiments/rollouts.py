@@ -262,8 +262,10 @@ class RolloutWorkers:
         How many times a batch may replace dead workers before it gives up (RuntimeError).
     ray_cpus : float
         CPUs each Ray actor reserves (default 1). Actors are spread over the nodes
-        (``scheduling_strategy="SPREAD"``). A trial that runs as a Ray task holds a CPU of its own
-        while its actors work: a cluster needs trials × (1 + workers) CPUs at this default.
+        (``scheduling_strategy="SPREAD"``). A trial that runs as a Ray task lends its own CPU to
+        its actors while it waits for them (Ray frees the CPU of a task blocked in ``ray.get``):
+        the runner runs at most CPUs // workers such trials at a time
+        (:func:`~ladips.experiments.runner.share_cores`).
     """
 
     def __init__(
