@@ -109,6 +109,7 @@ def test_argument_errors_exit_2_with_one_line(argv, match, capsys):
 def test_a_folder_of_another_configuration_is_refused(tmp_path, capsys):
     out = str(tmp_path / "run")
     assert main(["run", "quadratic", *TINY, "--out", out, "--no-plot"]) == 0
+    assert "1 trial at a time × 1 rollout worker each" in capsys.readouterr().err
     assert main(["run", "quadratic", *TINY, "--seed", "3", "--out", out]) == 2
     err = capsys.readouterr().err
     assert "another configuration" in err and "--restart" in err and err.count("\n") == 1

@@ -230,8 +230,9 @@ def _run_iterations(
     write_status(folder, "running", iteration=state.iteration, iterations=total)
     beat = time.monotonic()
     while not state.done:
+        # the phases are timed for the writer only (a step replaced in a test takes two arguments)
         timing: dict[str, float] = {}
-        record = step(state, task, timing)
+        record = step(state, task) if writer is None else step(state, task, timing)
         if writer is not None:  # before the checkpoint: a resumed writer overwrites, never skips
             writer.write(state.iteration - 1, record, timing)
         if state.iteration % every == 0 or state.done:
