@@ -254,3 +254,41 @@ def test_without_tensorboardx_a_run_stops_before_any_trial_naming_the_extra(tmp_
     with pytest.raises(ImportError, match=r"pip install 'ladips\[tensorboard\]'"):
         run_experiment(_config(), tmp_path, workers=1, progress=False, tensorboard=True)
     assert not (tmp_path / "run.json").exists()
+
+
+# ------------------------------------------------------------------------------ SIGTERM
+
+
+def test_sigterm_stops_the_rollout_workers_and_the_run_resumes_to_the_serial_results(tmp_path):
+    import threading
+
+    from ladips.cli import main
+    from ladips.experiments.checkpoint import read_status
+
+    def argv(folder: Path, out: Path, *extra: str) -> list[str]:
+        options = ["--folder", str(folder), "--seconds", "0.2"]
+        return [
+            "run", "tests.experiments.test_rollouts:Sleepy", *options, "--components", "2",
+            "--iterations", "3", "--samples", "24", "--trials", "1", "--eval-samples", "2",
+            "--workers", "1", "--no-progress", "--no-plot", "--out", str(out), *extra,
+        ]  # fmt: skip
+
+    serial, started = tmp_path / "serial", tmp_path / "started"
+    serial.mkdir()
+    started.mkdir()
+    assert main(argv(serial, tmp_path / "serial_run")) == 0
+    out = tmp_path / "rollout_run"
+
+    def terminate_once_a_slice_runs():
+        while not any(started.iterdir()):
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=terminate_once_a_slice_runs, daemon=True).start()
+    assert main(argv(started, out, "--rollout-workers", "2")) == 143
+    assert read_status(trial_folder(out, 0))["state"] == "interrupted"
+    for pid in [int(f.name) for f in started.iterdir()]:  # every rollout worker is gone
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    assert main(argv(started, out, "--rollout-workers", "2")) == 0  # resumes
+    assert_same_results(out, tmp_path / "serial_run", 1)
