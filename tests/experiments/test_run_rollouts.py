@@ -180,12 +180,12 @@ def test_an_interrupted_trial_stops_its_rollout_workers_and_resumes_to_the_seria
 
 # ------------------------------------------------------------------------------ TensorBoard
 
-event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
-
 
 def read_events(folder: Path) -> dict[str, list[int]]:
     """Tag -> the steps of its scalars, from every event file in ``folder`` (TensorBoard's
-    reader)."""
+    reader; the test is skipped without it)."""
+    reader = "tensorboard.backend.event_processing.event_accumulator"
+    event_accumulator = pytest.importorskip(reader)
     acc = event_accumulator.EventAccumulator(str(folder), size_guidance={"scalars": 0})
     acc.Reload()
     return {tag: [e.step for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
