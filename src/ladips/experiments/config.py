@@ -47,7 +47,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from .._validation import suggest
-from ..learners.base import NONFINITE_CHOICES, check_max_samples
+from ..learners.base import NONFINITE_CHOICES, check_max_samples, chooses_contexts
 from .labels import alpha_text
 from .registry import (
     ALGORITHMS,
@@ -76,6 +76,10 @@ _FORMAT = "ladips.ExperimentConfig/1"
 
 _NOT_HASHED = ("trials", "workers", "label")
 """Fields that change neither any trial's numbers nor which seed a trial gets."""
+
+_HASHED_UNLESS_DEFAULT = {"eval_every": 1}
+"""Fields added after results existed: hashed only when they differ from the default that
+reproduces the earlier results, so that those results keep their trial hashes."""
 
 
 class ConfigError(ValueError):
@@ -236,10 +240,31 @@ def _check_options(name: str, task: TaskEntry, given: Mapping[str, Any]) -> dict
     return options
 
 
-def _check_budget(config: ExperimentConfig, task: TaskEntry, algo: LearnerEntry) -> dict[str, Any]:
+def _schedule_length(
+    config: ExperimentConfig, algo: LearnerEntry, params: Mapping[str, Any]
+) -> int:
+    """The iterations of a curriculum learner's schedule; a given ``iterations`` must equal it."""
+    cls: Any = algo.load()
+    length = int(cls.schedule_length(cls.Params(**params)))
+    if config.iterations is not None and config.iterations != length:
+        raise ConfigError(
+            f"iterations: the trials of {config.algorithm} last its schedule of {length} "
+            f"iterations (set by its hyper-parameters), got {config.iterations!r}; leave "
+            "iterations unset"
+        )
+    return length
+
+
+def _check_budget(
+    config: ExperimentConfig, task: TaskEntry, algo: LearnerEntry, params: Mapping[str, Any]
+) -> dict[str, Any]:
     """The budget fields of ``config``, unset ones from the task's registration (a flat learner:
-    K = 1); ``max_samples`` by :func:`~ladips.learners.base.check_max_samples`."""
+    K = 1; a learner registered with ``components``: that K); ``max_samples`` by
+    :func:`~ladips.learners.base.check_max_samples`. A curriculum learner
+    (:func:`~ladips.learners.base.chooses_contexts`): ``iterations`` is the length of its
+    schedule, ``max_samples`` 0 (it keeps its own samples)."""
     budget: dict[str, Any] = {}
+    curriculum = chooses_contexts(algo.load())
     for name, default in task.default_budget().items():
         value = getattr(config, name)
         if name == "components" and algo.flat:
@@ -248,6 +273,15 @@ def _check_budget(config: ExperimentConfig, task: TaskEntry, algo: LearnerEntry)
                 raise ConfigError(
                     f"components must be 1 for the flat algorithm {config.algorithm}, got {value!r}"
                 )
+        if name == "components" and algo.components is not None:
+            default = algo.components
+        if name == "iterations" and curriculum:
+            value = _schedule_length(config, algo, params)
+        if name == "max_samples" and curriculum and value not in (None, 0):
+            raise ConfigError(
+                f"max_samples must be 0 for {config.algorithm}, which keeps its own samples "
+                f"(a learner that chooses its contexts), got {value!r}"
+            )
         value = default if value is None else value
         if name == "max_samples":
             try:
@@ -293,11 +327,13 @@ class ExperimentConfig:
         alpha, …; hireps: epsilon, kappa; …). Unset ones take the task's override or the ``Params``
         default; the resolved mapping holds every field.
     components : int, optional
-        K, sub-policies (flat algorithms: 1).
+        K, sub-policies (flat algorithms: 1; SVSL: the components it starts with, default 1).
     iterations : int, optional
-        Updates per trial.
+        Updates per trial. A learner that chooses its contexts (SVSL) runs its schedule: its
+        iterations follow from its hyper-parameters (leave this unset).
     samples : int, optional
-        New rollouts per iteration (the learning budget).
+        New rollouts per iteration (the learning budget). Ignored by a learner that chooses its
+        contexts, whose schedule fixes each iteration's rollouts (recorded as ``rollouts``).
     max_samples : int or "auto", optional
         Sample reuse: samples per update including kept ones; 0 = no reuse, else ≥ ``samples``;
         ``"auto"`` sizes the buffer from the batch and the model
@@ -309,6 +345,10 @@ class ExperimentConfig:
         Entropy of the experiment's :class:`numpy.random.SeedSequence`.
     eval_samples : int
         Evaluation rollouts per sub-policy and iteration (not counted in the learning budget).
+    eval_every : int
+        Evaluate the policy after every this many iterations and after the last (1: every
+        iteration); the evaluation metrics are NaN in the other rows (docs/experiments.md). Long
+        schedules (SVSL: 7,000–21,000 iterations) are evaluated every few hundred.
     nonfinite : {"raise", "drop"}
         What the learner does with NaN or infinite rewards of a task: stop the trial with an error
         naming the samples (default), or drop them (counted in the metric ``tell_dropped``).
@@ -329,6 +369,7 @@ class ExperimentConfig:
     trials: int | None = None
     seed: int = 0
     eval_samples: int = DEFAULT_EVAL_SAMPLES
+    eval_every: int = 1
     nonfinite: str = "raise"
     workers: int = 0
     label: str = ""
@@ -338,9 +379,10 @@ class ExperimentConfig:
         algo = _resolve(ALGORITHMS, self.algorithm, "algorithm")
         options = _check_options(self.task, task, _check_mapping(self.task_options, "task_options"))
         params = _check_params(self.algorithm, algo, task, _check_mapping(self.params, "params"))
-        budget = _check_budget(self, task, algo)
+        budget = _check_budget(self, task, algo, params)
         seed = _check_int(self.seed, "seed", 0)
         eval_samples = _check_int(self.eval_samples, "eval_samples", 1)
+        eval_every = _check_int(self.eval_every, "eval_every", 1)
         workers = _check_int(self.workers, "workers", 0)
         _check_choice(self.nonfinite, "nonfinite", NONFINITE_CHOICES)
         if not isinstance(self.label, str):
@@ -350,6 +392,7 @@ class ExperimentConfig:
             params=MappingProxyType(params),
             seed=seed,
             eval_samples=eval_samples,
+            eval_every=eval_every,
             workers=workers,
             **budget,
         )
@@ -443,11 +486,15 @@ class ExperimentConfig:
 
         ``trials``, ``workers`` and ``label`` are left out: they change neither any trial's results nor
         which seed a trial gets, so a run may be extended with more trials or resumed on another
-        machine.
+        machine. ``eval_every`` counts only when it is not 1, the behaviour of the results written
+        before it existed (their hashes stay valid).
         """
         data = self.to_dict()
         for name in _NOT_HASHED:
             data.pop(name)
+        for name, default in _HASHED_UNLESS_DEFAULT.items():
+            if data[name] == default:
+                data.pop(name)
         text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
@@ -489,7 +536,8 @@ def config_changes(old: Mapping[str, Any] | ExperimentConfig, new: ExperimentCon
     changed = [
         f"{key}: {_show(before.get(key))} -> {_show(after.get(key))}"
         for key in sorted(set(before) | set(after))
-        if key.split(".")[0] not in _NOT_HASHED and before.get(key) != after.get(key)
+        if key.split(".")[0] not in _NOT_HASHED
+        and before.get(key, _HASHED_UNLESS_DEFAULT.get(key)) != after.get(key)
     ]
     if changed:
         return ", ".join(changed)

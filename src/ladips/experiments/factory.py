@@ -8,14 +8,19 @@ installation only fails for the configurations that use it — with a clear mess
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from ..learners.base import Learner
+from ..learners.base import CurriculumLearner, Learner, chooses_contexts
+from ..learners.svsl import check_curriculum_task
 from ..policy import GaussianMixturePolicy
-from ..tasks.protocol import Task
+from ..policy.local_experts import LocalExpertsPolicy
+from ..tasks.protocol import ProvidesLocalExperts, Task
 from .config import ConfigError, ExperimentConfig
+from .registry import INITIAL_POLICIES
 
-__all__ = ["build_learner", "build_task", "check_available"]
+__all__ = ["build_learner", "build_task", "check_available", "initial_policy"]
 
 
 def build_task(config: ExperimentConfig) -> Task:
@@ -40,23 +45,70 @@ def build_task(config: ExperimentConfig) -> Task:
     return task
 
 
-def build_learner(config: ExperimentConfig, policy: GaussianMixturePolicy) -> Learner:
+def initial_policy(
+    config: ExperimentConfig, task: Task, rng: np.random.Generator
+) -> GaussianMixturePolicy | LocalExpertsPolicy:
+    """The policy a trial of ``config`` starts from: the task's ``initial_policy(K, rng)``, or
+    ``initial_local_experts(K, rng)`` for a learner registered with ``policy="local_experts"``
+    (SVSL).
+
+    Raises
+    ------
+    ConfigError
+        If the task lacks the method the learner needs (naming the task and the method).
+    """
+    entry = config.learner_entry
+    K = config.budget.components
+    if entry.policy == "local_experts":
+        if not isinstance(task, ProvidesLocalExperts):
+            raise ConfigError(
+                f"task {config.task!r} ({type(task).__qualname__}) has no "
+                f"{INITIAL_POLICIES['local_experts']}(K, rng) and component_start, which the "
+                f"learner {config.algorithm!r} needs for its initial LocalExpertsPolicy "
+                "(ladips.tasks.protocol.ProvidesLocalExperts)"
+            )
+        return task.initial_local_experts(K, rng)
+    return task.initial_policy(K, rng)
+
+
+def build_learner(
+    config: ExperimentConfig,
+    policy: GaussianMixturePolicy | LocalExpertsPolicy,
+    task: Task | None = None,
+) -> Learner | CurriculumLearner:
     """The learner of ``config`` on the initial ``policy``: its class called with the resolved
-    hyper-parameters, ``max_samples`` and ``nonfinite`` (every :class:`ladips.Learner` takes
-    them)."""
-    cls = config.learner_entry.load()
-    return cls(
-        policy, **config.params, max_samples=config.budget.max_samples, nonfinite=config.nonfinite
-    )
+    hyper-parameters and ``nonfinite``, and ``max_samples`` (every :class:`ladips.Learner` takes
+    it) or, for a learner of a :class:`~ladips.policy.local_experts.LocalExpertsPolicy`,
+    ``start=task.component_start``. A learner that chooses its contexts is checked against the
+    task (:func:`~ladips.learners.svsl.check_curriculum_task`: the task must declare
+    ``context_bounds``); ``task`` defaults to the configuration's."""
+    task = build_task(config) if task is None else task
+    cls: Any = config.learner_entry.load()
+    if config.learner_entry.policy == "local_experts":
+        assert isinstance(task, ProvidesLocalExperts)  # initial_policy checked it
+        learner = cls(
+            policy, **config.params, start=task.component_start, nonfinite=config.nonfinite
+        )
+    else:
+        learner = cls(
+            policy,
+            **config.params,
+            max_samples=config.budget.max_samples,
+            nonfinite=config.nonfinite,
+        )
+    if chooses_contexts(learner):
+        check_curriculum_task(task, learner.policy)
+    return learner
 
 
 def check_available(config: ExperimentConfig) -> None:
     """Raise :class:`ConfigError` if the task or learner of ``config`` cannot be built here.
 
     Builds the task (from its options: the task's constructor checks their values), its initial
-    policy with K = ``components`` and the learner on it — so that a check that needs the task or
-    the policy (the learner's α ≤ ln K, a flat learner's K = 1, a task option's range) refuses the
-    configuration with the learner's or the task's own message before any trial starts.
+    policy with K = ``components`` (:func:`initial_policy`) and the learner on it — so that a check
+    that needs the task or the policy (the learner's α ≤ ln K, a flat learner's K = 1, a task
+    option's range, a curriculum learner's ``context_bounds``) refuses the configuration with the
+    learner's or the task's own message before any trial starts.
     """
     try:
         task = build_task(config)
@@ -65,10 +117,12 @@ def check_available(config: ExperimentConfig) -> None:
     except (TypeError, ValueError) as err:
         raise ConfigError(f"task_options: {err}") from None
     try:
-        policy = task.initial_policy(config.budget.components, np.random.default_rng(0))
+        policy = initial_policy(config, task, np.random.default_rng(0))
+    except ConfigError:
+        raise
     except (TypeError, ValueError) as err:
         raise ConfigError(f"components: {err}") from None
     try:
-        build_learner(config, policy)
+        build_learner(config, policy, task)
     except (TypeError, ValueError) as err:
         raise ConfigError(str(err)) from None

@@ -78,6 +78,11 @@ DEFAULT_BUDGET: Mapping[str, int] = MappingProxyType(
 
 BUDGET_FIELDS = ("components", "iterations", "samples", "trials", "max_samples")
 
+INITIAL_POLICIES: Mapping[str, str] = MappingProxyType(
+    {"mixture": "initial_policy", "local_experts": "initial_local_experts"}
+)
+"""The initial policies a learner may need (:attr:`LearnerEntry.policy`) -> the task's method."""
+
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 _OPTION_TYPES = (bool, int, float, str)
 
@@ -178,6 +183,9 @@ class TaskEntry:
     paper : tuple of (str, mapping)
         The paper's configurations of this task for ``ladips reproduce``: (folder name, configuration
         fields) each.
+    paper_name : str
+        The name of those configurations in ``ladips reproduce NAME`` (default: the task's name;
+        the obstacle reacher's comparison is ``svsl-obstacle``).
     """
 
     WHAT: ClassVar[str] = "a class"
@@ -190,6 +198,7 @@ class TaskEntry:
     budget: Mapping[str, int | str] = field(default_factory=lambda: dict(DEFAULT_BUDGET))
     params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     paper: tuple[tuple[str, Mapping[str, Any]], ...] = ()
+    paper_name: str = ""
 
     @staticmethod
     def accepts(obj: object) -> bool:
@@ -253,6 +262,15 @@ class LearnerEntry:
         Name in legends and tables (default: the class name).
     flat : bool
         The learner has one component only (its configurations default to, and require, K = 1).
+    policy : {"mixture", "local_experts"}
+        The initial policy the learner needs: the task's ``initial_policy(K, rng)`` (a
+        :class:`~ladips.policy.GaussianMixturePolicy`, the learner built with ``max_samples`` and
+        ``nonfinite``), or its ``initial_local_experts(K, rng)``
+        (:class:`~ladips.tasks.protocol.ProvidesLocalExperts`: a
+        :class:`~ladips.policy.local_experts.LocalExpertsPolicy`, the learner built with
+        ``start=task.component_start`` and ``nonfinite``).
+    components : int, optional
+        The K its configurations default to (None: the task's; SVSL: 1, as its authors start).
     """
 
     WHAT: ClassVar[str] = "a class"
@@ -261,6 +279,15 @@ class LearnerEntry:
     cls: type | str
     label: str = ""
     flat: bool = False
+    policy: str = "mixture"
+    components: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.policy not in INITIAL_POLICIES:
+            raise RegistryError(
+                f"learner {self.name!r}: policy must be one of {tuple(INITIAL_POLICIES)}, "
+                f"got {self.policy!r}"
+            )
 
     @staticmethod
     def accepts(obj: object) -> bool:
@@ -468,13 +495,30 @@ one by an entry point of group ``ladips.executors`` whose value is the factory."
 
 
 def register_learner(
-    name: str, cls: type | str, *, label: str = "", flat: bool = False, override: bool = False
+    name: str,
+    cls: type | str,
+    *,
+    label: str = "",
+    flat: bool = False,
+    policy: str = "mixture",
+    components: int | None = None,
+    override: bool = False,
 ) -> LearnerEntry:
-    """Register a learner class (a :class:`ladips.Learner` subclass with ``Params``) under ``name``.
+    """Register a learner class (a :class:`ladips.Learner` subclass with ``Params``, or a
+    curriculum learner, :class:`~ladips.learners.base.CurriculumLearner`) under ``name``.
 
-    ``label`` names it in legends and tables; ``flat=True`` for a single-component learner.
+    ``label`` names it in legends and tables; ``flat=True`` for a single-component learner;
+    ``policy`` the initial policy it needs and ``components`` its default K (:class:`LearnerEntry`).
     """
-    return ALGORITHMS.register(name, cls, label=label, flat=flat, override=override)
+    return ALGORITHMS.register(
+        name,
+        cls,
+        label=label,
+        flat=flat,
+        policy=policy,
+        components=components,
+        override=override,
+    )
 
 
 def register_executor(
@@ -498,6 +542,7 @@ def register_task(
     budget: Mapping[str, int | str] | None = None,
     params: Mapping[str, Mapping[str, Any]] | None = None,
     paper: tuple[tuple[str, Mapping[str, Any]], ...] = (),
+    paper_name: str = "",
     override: bool = False,
 ) -> TaskEntry:
     """Register a task class under ``name`` (see :class:`TaskEntry` for the fields).
@@ -519,6 +564,7 @@ def register_task(
         budget={**DEFAULT_BUDGET, **(budget or {})},
         params={k: dict(v) for k, v in (params or {}).items()},
         paper=tuple((folder, dict(f)) for folder, f in paper),
+        paper_name=paper_name,
     )
 
 
@@ -537,10 +583,12 @@ def _register_builtins() -> None:
     register_learner("more", learners.ContextualMORE, label="C-MORE", flat=True)
     register_learner("hireps", learners.HiREPS, label="HiREPS")
     register_learner("creps", learners.CREPS, label="C-REPS", flat=True)
+    register_learner("svsl", learners.SVSL, label="SVSL", policy="local_experts", components=1)
 
     _register_reaching()
     _register_toys()
     _register_table_tennis()
+    _register_obstacle()
 
 
 def _register_reaching() -> None:
@@ -617,6 +665,45 @@ def _register_table_tennis() -> None:
                 ("ladips", {"algorithm": "ladips", "label": "LaDiPS α=ln 3"}),
             ),
         )
+
+
+def _register_obstacle() -> None:
+    from .. import tasks
+
+    # issue 17's comparison on SVSL's obstacle reacher (docs/results.md): ≈ 775k rollouts each
+    evaluated = {"eval_every": 50}  # the test performance (1,000 targets) of 31 iterations
+    register_task(
+        "obstacle",
+        tasks.PlanarObstacle,
+        options=(),
+        budget={"components": 10, "iterations": 1550, "samples": 500, "trials": 5},
+        paper_name="svsl-obstacle",
+        paper=(
+            (  # the authors' settings but 20 of their 60 additions: ≈ 760k rollouts
+                "svsl",
+                {
+                    "algorithm": "svsl",
+                    "params": {"n_additions": 20},
+                    "eval_every": 250,
+                    "label": "SVSL",
+                },
+            ),
+            (  # the best of a sweep (issue 17)
+                "ladips",
+                {
+                    "algorithm": "ladips",
+                    "params": {"alpha": 0.5 * math.log(10.0), "xi": 0.3, "h": 0.5},
+                    "label": "LaDiPS α=½ ln 10",
+                    **evaluated,
+                },
+            ),
+            ("hireps", {"algorithm": "hireps", "label": "HiREPS", **evaluated}),
+            (
+                "more",
+                {"algorithm": "more", "params": {"xi": 0.1}, "label": "C-MORE", **evaluated},
+            ),
+        ),
+    )
 
 
 _register_builtins()

@@ -63,7 +63,7 @@ def render_run(
             f"task {run.config.task!r} cannot render (it has no render_subpolicies; see "
             "ladips.tasks.protocol.Renders)"
         )
-    policy = run.final_policy(k)
+    policy = run.final_mixture(k)
     out = Path(folder) / "render" if out is None else Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)

@@ -202,7 +202,7 @@ def _task_figures(runs: list[RunResults], out: Path, animate: bool) -> list[Path
     figures: list[Path] = []
     for run in runs:
         figures += task.draw_figures(
-            run.final_policy(),
+            run.final_mixture(),
             out,
             np.random.default_rng(run.config.seed),
             prefix=f"{run.folder.name}_",

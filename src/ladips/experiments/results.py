@@ -31,6 +31,7 @@ import numpy as np
 
 from .._io import atomic_save_npz, atomic_write_json
 from ..policy import GaussianMixturePolicy
+from ..policy.local_experts import LocalExpertsPolicy
 from .config import ExperimentConfig
 from .trial import TrialResult, trial_seeds
 
@@ -237,9 +238,31 @@ class RunResults:
             )
         return self.trials.index(trial)
 
-    def final_policy(self, position: int = 0) -> GaussianMixturePolicy:
-        """The final policy of the ``position``-th finished trial (its ``policy_*`` arrays)."""
-        return GaussianMixturePolicy.from_arrays(self.arrays[position], "policy_")
+    def final_policy(self, position: int = 0) -> GaussianMixturePolicy | LocalExpertsPolicy:
+        """The final policy of the ``position``-th finished trial (its ``policy_*`` arrays): a
+        :class:`~ladips.policy.local_experts.LocalExpertsPolicy` where they hold context
+        distributions (SVSL), else a :class:`~ladips.policy.GaussianMixturePolicy`."""
+        arrays = self.arrays[position]
+        if "policy_context_mean" in arrays:
+            return LocalExpertsPolicy.from_arrays(arrays, "policy_")
+        return GaussianMixturePolicy.from_arrays(arrays, "policy_")
+
+    def final_mixture(self, position: int = 0) -> GaussianMixturePolicy:
+        """:meth:`final_policy` as a :class:`~ladips.policy.GaussianMixturePolicy` (a local mixture
+        of experts in its softmax form, :meth:`~ladips.policy.local_experts.LocalExpertsPolicy.as_mixture`),
+        for the task protocols that draw or render a mixture."""
+        policy = self.final_policy(position)
+        return policy.as_mixture() if isinstance(policy, LocalExpertsPolicy) else policy
+
+    def rollouts(self) -> np.ndarray:
+        """Cumulative learning rollouts after every iteration of every finished trial, shape
+        (n_trials, iterations): the recorded ``rollouts`` of a learner that chooses its contexts
+        (its batch varies), else iteration × ``samples``."""
+        if self.has("rollouts"):
+            return self.stack("rollouts").astype(float)
+        iterations = self.stack("mean_reward").shape[1]
+        counts = np.arange(1, iterations + 1, dtype=float) * self.config.budget.samples
+        return np.tile(counts, (len(self.trials), 1))
 
 
 RENAMED_TASK_OPTIONS = {"physics": ("simulator", {"analytic": "fast"})}

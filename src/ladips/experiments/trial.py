@@ -20,6 +20,24 @@ and the task's optional protocols (:mod:`ladips.tasks.protocol`), checked with `
 :class:`~ladips.tasks.protocol.ReportsSummary` for the results table's task columns and
 :class:`~ladips.tasks.protocol.DeclaresRewardAxis` for the figures' reward axis.
 
+**Learners that choose their contexts** (:func:`~ladips.learners.base.chooses_contexts`: SVSL) are
+run by the same loop: each iteration asks the learner for the rollouts its schedule needs
+(``ask(sampling rng, return_components=True)`` → contexts, θ, components; the ``contexts`` generator
+is unused), the task evaluates them and ``tell`` learns from their rewards. The trial lasts the
+learner's schedule (the configuration's ``iterations``), ``rollouts`` records the cumulative rollouts
+after every iteration (the batch varies), and the gating statistics (``gating_mean``, ``active``,
+``gating_entropy``) are over :data:`GATING_CONTEXTS` contexts of the task's test distribution at the
+evaluated iterations (the learner's own contexts cover only the components it trains).
+Per-component arrays whose K changes between iterations are padded with NaN to the largest K
+(:class:`MetricsLog`); a component's index is its position in that iteration's policy.
+
+**Evaluation** every ``eval_every`` iterations and after the last (``config.eval_every``, default 1):
+:func:`evaluate_policy` (``sub_reward`` and the task's own per-sub-policy metrics) and, for a task
+with :class:`~ladips.tasks.protocol.MeasuresTestPerformance`, the policy as it plays on the test
+distribution (``test_<name>``: obstacle reacher ``test_reward``, ``test_success``,
+``test_collision``); the other rows of these arrays are NaN. Evaluated iterations draw from the
+``evaluation`` generator only, so ``eval_every = 1`` gives the results of before it existed.
+
 The loop is written as a :class:`TrialState` (learner with its reuse buffer, every generator, the
 metrics so far, the iteration) advanced by :func:`step`; the state pickles exactly, so a trial can be
 checkpointed after any iteration and resumed bit for bit (:mod:`ladips.experiments.checkpoint`).
@@ -36,27 +54,30 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from ..learners.base import Learner, check_core_metrics
+from ..learners.base import CurriculumLearner, Learner, check_core_metrics, chooses_contexts
 from ..policy import ACTIVE_THRESHOLD, GaussianMixturePolicy
+from ..policy.local_experts import LocalExpertsPolicy
 from ..tasks.protocol import (
     REWARD_AXES,
     DeclaresRewardAxis,
     DrawsScene,
     EvaluatesSubpolicies,
+    MeasuresTestPerformance,
     ReportsSummary,
     SummaryMetric,
     Task,
 )
 from .config import ExperimentConfig
 from .executor import single_threaded
-from .factory import build_learner, build_task
+from .factory import build_learner, build_task, initial_policy
 
 __all__ = [
     "ACTIVE_THRESHOLD",
+    "GATING_CONTEXTS",
     "PURPOSES",
     "MetricsLog",
     "TrialResult",
@@ -72,6 +93,9 @@ __all__ = [
 PURPOSES = ("contexts", "sampling", "init", "evaluation")
 """The purposes each trial's seed sequence is spawned into, in spawn order."""
 
+GATING_CONTEXTS = 1000
+"""Test contexts of the gating statistics of a learner that chooses its contexts."""
+
 
 def trial_seeds(seed: int, index: int) -> dict[str, np.random.SeedSequence]:
     """The per-purpose seed sequences of trial ``index`` of an experiment seeded with ``seed``.
@@ -86,8 +110,10 @@ def trial_seeds(seed: int, index: int) -> dict[str, np.random.SeedSequence]:
 class MetricsLog:
     """Per-iteration records (dicts of scalars and arrays) stacked into arrays on demand.
 
-    A key missing in some iterations is filled with NaN there; values that are not numeric, or whose
-    shape changes between iterations, are left out of :meth:`arrays`.
+    A key missing in some iterations is filled with NaN there. Arrays whose first axis changes
+    between iterations (per-component metrics of a learner whose K changes) are padded with NaN to
+    the largest length (as floats); values that are not numeric, or whose shape changes otherwise,
+    are left out of :meth:`arrays`.
     """
 
     def __init__(self) -> None:
@@ -116,13 +142,24 @@ class MetricsLog:
             present = [v for v in values if v is not None]
             shape = present[0].shape
             if any(v.shape != shape for v in present):
-                continue
+                if not all(v.ndim >= 1 and v.shape[1:] == shape[1:] for v in present):
+                    continue
+                shape = (max(v.shape[0] for v in present), *shape[1:])
+                values = [None if v is None else _pad(v, shape[0]) for v in values]
+                present = [v for v in values if v is not None]
             if len(present) == len(values):
                 out[key] = np.stack(present)
             else:
                 filler = np.full(shape, np.nan)
                 out[key] = np.stack([filler if v is None else v.astype(float) for v in values])
         return out
+
+
+def _pad(value: np.ndarray, length: int) -> np.ndarray:
+    """``value`` as floats, padded with NaN along its first axis to ``length``."""
+    out = np.full((length, *value.shape[1:]), np.nan)
+    out[: value.shape[0]] = value
+    return out
 
 
 @dataclass
@@ -134,8 +171,8 @@ class TrialState:
     config : ExperimentConfig
     index : int
         Trial index.
-    learner : Learner
-        Holds the current policy and any reuse buffer.
+    learner : Learner or CurriculumLearner
+        Holds the current policy and any reuse buffer (a curriculum learner: its samples).
     rngs : dict of str -> numpy.random.Generator
         One generator per purpose (:data:`PURPOSES`).
     log : MetricsLog
@@ -148,7 +185,7 @@ class TrialState:
 
     config: ExperimentConfig
     index: int
-    learner: Learner
+    learner: Learner | CurriculumLearner
     rngs: dict[str, np.random.Generator]
     log: MetricsLog = field(default_factory=MetricsLog)
     wall_time: list[float] = field(default_factory=list)
@@ -199,9 +236,9 @@ def start_trial(config: ExperimentConfig, index: int, task: Task | None = None) 
     rngs = {
         name: np.random.default_rng(seq) for name, seq in trial_seeds(config.seed, index).items()
     }
-    policy = task.initial_policy(config.budget.components, rngs["init"])
+    policy = initial_policy(config, task, rngs["init"])
     return TrialState(
-        config=config, index=int(index), learner=build_learner(config, policy), rngs=rngs
+        config=config, index=int(index), learner=build_learner(config, policy, task), rngs=rngs
     )
 
 
@@ -216,7 +253,10 @@ def _per_iteration(value: Any, K: int) -> np.ndarray | None:
 
 
 def evaluate_policy(
-    task: Task, policy: GaussianMixturePolicy, rng: np.random.Generator, n_per_component: int
+    task: Task,
+    policy: GaussianMixturePolicy | LocalExpertsPolicy,
+    rng: np.random.Generator,
+    n_per_component: int,
 ) -> dict[str, Any]:
     """Evaluation rollouts of every sub-policy: ``sub_reward`` (K,) and the task's own evaluation
     metrics.
@@ -224,12 +264,15 @@ def evaluate_policy(
     A task with :class:`~ladips.tasks.protocol.EvaluatesSubpolicies` evaluates them itself: its
     ``reward`` becomes ``sub_reward`` and every other numeric entry that is a scalar or of shape
     (K,) or (K, m) is recorded under its own name (reaching: ``diversity``, ``point_distance``,
-    ``diverged``). Any other task: ``n_per_component`` contexts per sub-policy, samples from that
+    ``diverged``). Any other task: ``n_per_component`` contexts per sub-policy — from the task's
+    test distribution, or for a :class:`~ladips.policy.local_experts.LocalExpertsPolicy` from the
+    component's own context distribution π(c|o), the region it learns for — samples from that
     sub-policy, rewards averaged per sub-policy.
     """
     K = policy.n_components
     if isinstance(task, EvaluatesSubpolicies):
-        out = task.evaluate_subpolicies(policy, rng, n_per_component=n_per_component)
+        mixture = policy.as_mixture() if isinstance(policy, LocalExpertsPolicy) else policy
+        out = task.evaluate_subpolicies(mixture, rng, n_per_component=n_per_component)
         result = {"sub_reward": np.asarray(out["reward"], dtype=float)}
         for key, value in out.items():
             arr = None if key == "reward" else _per_iteration(value, K)
@@ -237,41 +280,90 @@ def evaluate_policy(
                 result[key] = arr
         return result
     components = np.repeat(np.arange(K), n_per_component)
-    contexts = task.sample_contexts(components.shape[0], rng)
+    if isinstance(policy, LocalExpertsPolicy):
+        contexts, _ = policy.sample_contexts(components.shape[0], rng, components=components)
+    else:
+        contexts = task.sample_contexts(components.shape[0], rng)
     thetas, _ = policy.sample(contexts, rng, components=components)
     rewards = task.evaluate(contexts, thetas, components=components)
     return {"sub_reward": rewards.reshape(K, n_per_component).mean(axis=1)}
 
 
+def _learn(state: TrialState, task: Task) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """This iteration's learning rollouts and update: their contexts, rewards and the metrics
+    (checked against :data:`~ladips.learners.CORE_METRICS` over the K of this iteration)."""
+    learner, rngs = state.learner, state.rngs
+    if not chooses_contexts(learner):
+        learner = cast(Learner, learner)
+        contexts = task.sample_contexts(state.config.budget.samples, rngs["contexts"])
+        thetas, components = learner.ask(contexts, rngs["sampling"], return_components=True)
+        rewards = task.evaluate(contexts, thetas, components=components)
+        K = learner.policy.n_components
+        metrics = learner.tell(contexts, thetas, rewards, components=components)
+    else:
+        learner = cast(CurriculumLearner, learner)
+        asked = learner.ask(rngs["sampling"], return_components=True)
+        contexts, thetas, components = cast(tuple[np.ndarray, np.ndarray, np.ndarray], asked)
+        rewards = task.evaluate(contexts, thetas, components=components)
+        K = learner.policy.n_components  # after the ask: a component added for this iteration
+        metrics = learner.tell(contexts, thetas, rewards)
+    check_core_metrics(metrics, K)
+    return contexts, rewards, metrics
+
+
+def _gating(
+    policy: GaussianMixturePolicy | LocalExpertsPolicy, contexts: np.ndarray
+) -> dict[str, Any]:
+    """The gating statistics over ``contexts`` (a local mixture of experts: of its softmax form,
+    :meth:`~ladips.policy.local_experts.LocalExpertsPolicy.as_mixture`)."""
+    if isinstance(policy, LocalExpertsPolicy):
+        policy = policy.as_mixture()
+    return {
+        "gating_mean": policy.gating_probs(contexts).mean(axis=0),
+        "active": int(np.sum(policy.active(contexts))),
+        "gating_entropy": policy.gating_entropy(contexts),
+    }
+
+
 def step(state: TrialState, task: Task) -> dict[str, Any]:
-    """Run one iteration (learning rollouts, update, evaluation) and record its metrics.
+    """Run one iteration (learning rollouts, update and, every ``eval_every`` iterations and after
+    the last, evaluation) and record its metrics.
 
     ``n_updated``, ``n_starved`` and ``n_failed`` count the components the update changed, left
     alone for lack of weight, and failed on (from the core metrics ``updated``, ``starved``,
     ``failed``; ``n_failed`` also counts a failed gating update).
     """
     start = time.perf_counter()
-    config, learner, rngs = state.config, state.learner, state.rngs
-    contexts = task.sample_contexts(config.budget.samples, rngs["contexts"])
-    thetas, components = learner.ask(contexts, rngs["sampling"], return_components=True)
-    rewards = task.evaluate(contexts, thetas, components=components)
-    K = learner.policy.n_components
-    metrics = learner.tell(contexts, thetas, rewards, components=components)
-    check_core_metrics(metrics, K)
-    policy = learner.policy
-    evaluation = evaluate_policy(task, policy, rngs["evaluation"], config.eval_samples)
-    gating = policy.gating_probs(contexts)
-    record = {
-        "mean_reward": float(np.nanmean(rewards)),  # NaN rewards: only with nonfinite="drop"
-        **evaluation,
-        "gating_mean": gating.mean(axis=0),
-        "active": int(np.sum(policy.active(contexts))),
-        "gating_entropy": policy.gating_entropy(contexts),
-        "n_failed": int(np.sum(metrics["failed"])) + int(bool(metrics["gating_failed"])),
-        "n_starved": int(np.sum(metrics["starved"])),
-        "n_updated": int(np.sum(metrics["updated"])),
+    config, rngs = state.config, state.rngs
+    contexts, rewards, metrics = _learn(state, task)
+    policy = state.learner.policy
+    curriculum = chooses_contexts(state.learner)
+    done = state.iteration + 1
+    evaluated = done % config.eval_every == 0 or done == config.budget.iterations
+    # NaN rewards: only with nonfinite="drop"; no rollouts: a curriculum learner's step without any
+    record: dict[str, Any] = {
+        "mean_reward": float(np.nanmean(rewards)) if rewards.size else float("nan")
     }
+    if evaluated:
+        record.update(evaluate_policy(task, policy, rngs["evaluation"], config.eval_samples))
+        if isinstance(task, MeasuresTestPerformance):
+            performance = task.test_performance(policy, rngs["evaluation"])
+            record.update({f"test_{key}": float(v) for key, v in performance.items()})
+        if curriculum:
+            record.update(
+                _gating(policy, task.sample_contexts(GATING_CONTEXTS, rngs["evaluation"]))
+            )
+    if not curriculum:
+        record.update(_gating(policy, contexts))
+    record.update(
+        n_failed=int(np.sum(metrics["failed"])) + int(bool(metrics["gating_failed"])),
+        n_starved=int(np.sum(metrics["starved"])),
+        n_updated=int(np.sum(metrics["updated"])),
+    )
     record.update({f"tell_{key}": value for key, value in metrics.items()})
+    if curriculum:
+        previous = state.log.records[-1]["rollouts"] if state.log.records else 0
+        record["rollouts"] = int(previous) + int(rewards.shape[0])
     state.log.append(record)
     state.iteration += 1
     state.wall_time.append(time.perf_counter() - start)
@@ -304,7 +396,7 @@ def finish(state: TrialState, task: Task) -> TrialResult:
     arrays.update(
         best_component=np.array(best),
         best_reward=sub_reward[:, best].copy(),
-        final_active=arrays["gating_mean"][-1] >= ACTIVE_THRESHOLD,
+        final_active=arrays["gating_mean"][-1][: policy.n_components] >= ACTIVE_THRESHOLD,
         **policy.to_arrays("policy_"),
     )
     shown = presentation(task)

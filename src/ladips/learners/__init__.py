@@ -5,11 +5,13 @@ from .base import (
     CORE_METRICS,
     NONFINITE_CHOICES,
     Batch,
+    CurriculumLearner,
     InfeasibleGatingWarning,
     Learner,
     StarvationWarning,
     check_core_metrics,
     check_max_samples,
+    chooses_contexts,
     core_metrics,
 )
 from .creps import CREPS, CREPSParams
@@ -28,6 +30,7 @@ __all__ = [
     "CREPSParams",
     "ContextualMORE",
     "ContextualMOREParams",
+    "CurriculumLearner",
     "HiREPS",
     "HiREPSParams",
     "HyperParameters",
@@ -39,5 +42,6 @@ __all__ = [
     "StarvationWarning",
     "check_core_metrics",
     "check_max_samples",
+    "chooses_contexts",
     "core_metrics",
 ]

@@ -26,6 +26,19 @@ an update also learns from the newest kept rollouts of earlier iterations, each 
 the balance heuristic c_i = π_now(θ_i|x_i) / Σ_t (n_t/n) π_t(θ_i|x_i), self-normalised to mean one
 (``reuse_ess`` in the metrics is its effective sample size).
 
+**Curriculum learners** choose their own training contexts (SVSL, :mod:`ladips.learners.svsl`).
+Such a learner (:class:`CurriculumLearner`) has the class attribute ``chooses_contexts = True``;
+``ask(rng, return_components=True)`` returns (contexts (n, dx), thetas (n, dθ), components (n,)) of
+the size its own schedule needs (n may be 0), and ``tell(contexts, thetas, rewards)`` learns from the
+rewards of exactly those rollouts. The task's ``sample_contexts`` stays the test distribution: a
+curriculum learner runs only on a task that declares the contexts it accepts
+(:class:`~ladips.tasks.protocol.DeclaresContextBounds`, checked by
+:func:`~ladips.learners.svsl.check_curriculum_task`). Its schedule fixes the length of a trial
+(``schedule_length(params)``, and ``done`` once it is over); its per-component metrics are over the
+K components of the current iteration, which may change between iterations.
+:func:`chooses_contexts` tells the two kinds apart; :func:`ladips.optimize` and the experiment
+runner run both (docs/extending.md, "A learner that chooses its contexts").
+
 Rewards of magnitude above 1e100, or all below 1e-100 but not all zero, are refused
 (``ValueError``): their standardisation would overflow or underflow. Non-finite rewards: by default ``tell`` raises ``ValueError`` naming the offending samples; with
 ``nonfinite="drop"`` those samples are dropped (their count is in ``metrics["dropped"]``).
@@ -36,7 +49,7 @@ from __future__ import annotations
 import inspect
 import warnings
 from collections.abc import Callable
-from typing import Any, ClassVar, Literal, overload
+from typing import Any, ClassVar, Literal, Protocol, overload
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
@@ -51,11 +64,13 @@ __all__ = [
     "CORE_METRICS",
     "NONFINITE_CHOICES",
     "Batch",
+    "CurriculumLearner",
     "InfeasibleGatingWarning",
     "Learner",
     "StarvationWarning",
     "check_core_metrics",
     "check_max_samples",
+    "chooses_contexts",
     "core_metrics",
 ]
 
@@ -154,6 +169,46 @@ def check_core_metrics(metrics: dict[str, Any], K: int) -> None:
         raise ValueError("metrics: a component is both updated and starved or failed")
 
 
+class CurriculumLearner(Protocol):
+    """A learner that chooses its training contexts (see the module docstring; :class:`SVSL
+    <ladips.learners.svsl.SVSL>`)."""
+
+    chooses_contexts: ClassVar[bool]
+
+    @property
+    def policy(self) -> Any:
+        """The current model (it samples ``sample(contexts, rng, components=)``)."""
+        ...
+
+    @property
+    def done(self) -> bool:
+        """The schedule is over."""
+        ...
+
+    @property
+    def n_iterations(self) -> int:
+        """Iterations of the whole schedule."""
+        ...
+
+    def ask(
+        self, rng: np.random.Generator, *, return_components: bool = False
+    ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The next rollouts: contexts (n, dx), thetas (n, dθ) and, with ``return_components``,
+        the component (n,) of each."""
+        ...
+
+    def tell(self, contexts: np.ndarray, thetas: np.ndarray, rewards: np.ndarray) -> dict[str, Any]:
+        """Learn from the rewards (n,) of the last ``ask``'s rollouts; the metrics of
+        :data:`CORE_METRICS` over the K components of this iteration, and the learner's own."""
+        ...
+
+
+def chooses_contexts(learner: object) -> bool:
+    """Whether ``learner`` (an object or a class) is a curriculum learner: its class attribute
+    ``chooses_contexts`` is true (a :class:`Learner` takes the task's contexts)."""
+    return bool(getattr(learner, "chooses_contexts", False))
+
+
 NONFINITE_CHOICES: tuple[str, ...] = ("raise", "drop")
 """The choices of ``nonfinite``: raise on a non-finite reward, or drop its sample."""
 
@@ -218,6 +273,8 @@ class Learner:
     """
 
     Params: ClassVar[type[HyperParameters]] = HyperParameters
+    chooses_contexts: ClassVar[bool] = False
+    """A learner of this base class takes the task's contexts (see :func:`chooses_contexts`)."""
     STARVATION_PATIENCE: ClassVar[int] = 5
     """Updates in a row with every component starved before a :class:`StarvationWarning`."""
 

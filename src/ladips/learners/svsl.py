@@ -449,7 +449,14 @@ class SVSL:
     @property
     def n_iterations(self) -> int:
         """Iterations of the whole schedule."""
-        return self.n_component_iterations + int(self._params.weight_iterations)
+        return self.schedule_length(self._params)
+
+    @staticmethod
+    def schedule_length(params: SVSLParams) -> int:
+        """Iterations of the schedule of ``params``, T_c (n_additions + 1) + T_w: the length of a
+        runner's trial (a curriculum learner's, docs/experiments.md)."""
+        T_c, n = int(params.iterations_per_component), int(params.n_additions)
+        return T_c * (n + 1) + int(params.weight_iterations)
 
     @property
     def done(self) -> bool:

@@ -28,13 +28,14 @@ The test distribution is uniform in the box, and a rollout succeeds if the end e
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from .._validation import check_array, check_count, check_positive, check_rng
 from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
+from .protocol import SummaryMetric
 
 __all__ = [
     "CONTEXT_BOUNDS",
@@ -313,6 +314,25 @@ class PlanarObstacle:
             "reward": float(rewards.mean()),
             "success": float(_succeeded(details).mean()),
             "collision": float(details["collision"].mean()),
+        }
+
+    def summary_metrics(self, arrays: Mapping[str, np.ndarray]) -> dict[str, SummaryMetric]:
+        """The results table's columns of a finished trial (:class:`~ladips.tasks.protocol.ReportsSummary`):
+        the success rate and the mean reward of the last :meth:`test_performance` (the runner's
+        ``test_success`` and ``test_reward``; NaN if the trial has none) and the number of
+        components at the end (the length of ``final_active``)."""
+
+        def last(key: str) -> float:
+            values = np.asarray(arrays.get(key, [np.nan]), dtype=float)
+            finite = values[np.isfinite(values)]
+            return float(finite[-1]) if finite.size else float("nan")
+
+        return {
+            "success": SummaryMetric("success rate [%]", 100 * last("test_success"), ".1f"),
+            "test_reward": SummaryMetric("test reward", last("test_reward"), ".3f"),
+            "components": SummaryMetric(
+                "final K", float(np.size(arrays.get("final_active", []))), ".0f"
+            ),
         }
 
     # ------------------------------------------------------------------ initial policies

@@ -17,7 +17,16 @@ runtime-checkable protocols, never by probing attribute names:
 * :class:`Renders` — the task writes pictures and a video of a policy's sub-policies
   (``ladips render``; reaching: with MuJoCo, :mod:`ladips.tasks.render`);
 * :class:`DrawsFigures` — the task draws its own figures of a final policy for ``ladips reproduce``
-  (table tennis: the paper's Fig. 3 and an animation of learned strokes).
+  (table tennis: the paper's Fig. 3 and an animation of learned strokes);
+* :class:`DeclaresContextBounds` — the task says which contexts it accepts (a box): a learner that
+  chooses its own training contexts (a curriculum learner, ``chooses_contexts = True``: SVSL) runs
+  only on such a task (:func:`ladips.learners.svsl.check_curriculum_task`); ``sample_contexts``
+  stays the test distribution;
+* :class:`MeasuresTestPerformance` — the task measures a policy as it plays on its test
+  distribution (obstacle reacher: mean reward and success rate on 1,000 targets); the runner
+  records the result at every evaluated iteration as ``test_<name>``;
+* :class:`ProvidesLocalExperts` — the task has a start for a local mixture of experts
+  (:class:`~ladips.policy.local_experts.LocalExpertsPolicy`), the policy SVSL learns.
 
 A minimal task (the README's "Bring your own task" has a runnable one):
 
@@ -47,14 +56,18 @@ import numpy as np
 
 if TYPE_CHECKING:
     from ..policy import GaussianMixturePolicy
+    from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
 
 __all__ = [
     "REWARD_AXES",
     "SCENE_KEY",
+    "DeclaresContextBounds",
     "DeclaresRewardAxis",
     "DrawsFigures",
     "DrawsScene",
     "EvaluatesSubpolicies",
+    "MeasuresTestPerformance",
+    "ProvidesLocalExperts",
     "Renders",
     "ReportsSummary",
     "Scene",
@@ -273,4 +286,51 @@ class DrawsFigures(Protocol):
         """Write pictures of ``policy`` into folder ``out``, file names starting with ``prefix``
         (animations only with ``animate``), ``title`` naming the policy (its learner and trial);
         return the paths."""
+        ...
+
+
+@runtime_checkable
+class DeclaresContextBounds(Protocol):
+    """A task that accepts the contexts of a box, so that a learner may choose its own.
+
+    Attributes
+    ----------
+    context_bounds : array, shape (2, dx)
+        (low, high) of the accepted contexts; what a context outside costs is the task's to say
+        (the obstacle reacher penalises it, a task may refuse it with a ``ValueError``).
+    """
+
+    context_bounds: np.ndarray
+
+
+@runtime_checkable
+class MeasuresTestPerformance(Protocol):
+    """A task that measures a whole policy as it plays on the task's test distribution."""
+
+    def test_performance(
+        self,
+        policy: GaussianMixturePolicy | LocalExpertsPolicy,
+        rng: np.random.Generator,
+        n: int = 1000,
+    ) -> Mapping[str, float]:
+        """name -> value (e.g. ``reward``, ``success``) of ``n`` rollouts: contexts from
+        ``sample_contexts``, the sub-policy from the policy's gating, θ from that sub-policy; all
+        randomness from ``rng``."""
+        ...
+
+
+@runtime_checkable
+class ProvidesLocalExperts(Protocol):
+    """A task with a start for a local mixture of experts (SVSL's model).
+
+    Attributes
+    ----------
+    component_start : ComponentStart
+        Where a component added during learning starts.
+    """
+
+    component_start: ComponentStart
+
+    def initial_local_experts(self, K: int, rng: np.random.Generator) -> LocalExpertsPolicy:
+        """K components drawn from ``component_start`` with ``rng``."""
         ...
