@@ -51,7 +51,7 @@ def test_tiny_reproduction_writes_figures_and_table(tmp_path):
     assert all(o.completed == [0, 1] and not o.failed for o in result.outcomes)
     names = {p.name for p in result.figures}
     assert {"trajectories.png", "best_reward.svg", "diversity.png", "best_reward_iqm.png"} <= names
-    text, per_trial = result.table.read_text().split("## Per trial")
+    text, per_trial = result.table.read_text().split("## Budget")[0].split("## Per trial")
     assert "ladips reproduce reaching --trials 2" in text
     assert len([line for line in per_trial.splitlines() if line.startswith("| ")]) == 1 + 3 * 2
     rows = [line for line in text.splitlines() if line.startswith("| ")]

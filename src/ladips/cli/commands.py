@@ -228,6 +228,7 @@ def table(args: argparse.Namespace) -> int:
 
 def reproduce(args: argparse.Namespace, argv: Sequence[str], flags: Flags) -> int:
     """``ladips reproduce``: the paper's configurations of a task, figures and table."""
+    from ..experiments.reproduce import paper_task
     from ..experiments.reproduce import reproduce as run_paper
     from ..experiments.runner import default_backend
 
@@ -236,7 +237,7 @@ def reproduce(args: argparse.Namespace, argv: Sequence[str], flags: Flags) -> in
         for name in ("trials", "iterations", "samples")
         if getattr(args, name) is not None
     }
-    options = task_options(args, flags, TASKS[args.task])
+    options = task_options(args, flags, TASKS[paper_task(args.task)])
     if options:
         overrides["task_options"] = options
     out = args.out or Path("runs") / f"reproduce_{args.task}"

@@ -165,6 +165,7 @@ def config_from_args(args: argparse.Namespace, flags: Flags) -> ExperimentConfig
         trials=args.trials,
         seed=args.seed,
         eval_samples=args.eval_samples,
+        eval_every=args.eval_every,
         workers=args.workers,
         nonfinite=args.nonfinite,
         label=args.label,

@@ -142,6 +142,14 @@ def _add_budget(p: argparse.ArgumentParser, *, full: bool) -> None:
             help="evaluation rollouts per sub-policy and iteration "
             f"(default {DEFAULT_EVAL_SAMPLES})",
         )
+        g.add_argument(
+            "--eval-every",
+            type=_positive,
+            default=1,
+            metavar="N",
+            help="evaluate the policy every N iterations and after the last (default 1; SVSL's "
+            "thousands of iterations: a few hundred)",
+        )
     g.add_argument("--seed", type=_int, default=0, help="experiment seed (default 0)")
 
 
@@ -288,7 +296,7 @@ def _add_table(sub: Any, lenient: bool) -> argparse.ArgumentParser:
 
 
 def _add_reproduce(sub: Any, flags: Flags, lenient: bool) -> argparse.ArgumentParser:
-    from ..experiments.reproduce import paper_tasks
+    from ..experiments.reproduce import paper_task, paper_tasks
 
     rep = sub.add_parser(
         "reproduce",
@@ -302,7 +310,7 @@ def _add_reproduce(sub: Any, flags: Flags, lenient: bool) -> argparse.ArgumentPa
     _add_budget(rep, full=False)
     rep.add_argument("--out", type=Path, help="output folder (default runs/reproduce_<task>)")
     _add_execution(rep)
-    add_option_flags(rep_options, rep, [TASKS[name] for name in paper_tasks()], flags)
+    add_option_flags(rep_options, rep, [TASKS[paper_task(name)] for name in paper_tasks()], flags)
     return rep
 
 

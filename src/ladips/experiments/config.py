@@ -427,7 +427,9 @@ class ExperimentConfig:
         if self.label:
             return self.label
         name = self.learner_entry.display_name()
-        if self.params.get("alpha") is not None:
+        # α is the gating's entropy bound of the mixture learners (SVSL's α is another weight)
+        curriculum = chooses_contexts(self.learner_entry.load())
+        if self.params.get("alpha") is not None and not curriculum:
             name += f" α={alpha_text(self.params['alpha'])}"
         return name
 

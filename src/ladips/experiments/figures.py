@@ -16,6 +16,9 @@ CURVES = {
     "mean_reward": ("mean reward of the learning rollouts", "reward"),
     "policy_reward": ("average reward of the policy (evaluation rollouts)", "reward"),
     "active": (f"active sub-policies (mean gating ≥ {ACTIVE_THRESHOLD:g})", "linear"),
+    "test_reward": ("test reward (the policy as it plays, test contexts)", "reward"),
+    "test_success": ("success rate (the policy as it plays, test contexts)", "linear"),
+    "tell_K": ("components K", "linear"),
 }
 """Curve key -> (axis label, scale) of :func:`~ladips.experiments.plots.plot_runs`; scale ``reward`` is the task's reward axis
 (``RunResults.presentation["reward_axis"]``)."""

@@ -6,30 +6,50 @@
 >>> history = ladips.optimize(learner, task, 3, 100, np.random.default_rng(1))
 >>> len(history), "mean_reward" in history[-1]
 (3, True)
+
+A learner that chooses its contexts (:func:`~ladips.learners.base.chooses_contexts`: SVSL) asks for
+the rollouts of its schedule instead, so it takes no ``n_samples``; ``n_iterations=None`` runs it
+to the end of its schedule:
+
+>>> task = ladips.tasks.PlanarObstacle()
+>>> rng = np.random.default_rng(0)
+>>> svsl = ladips.learners.SVSL(task.initial_local_experts(1, rng), n_additions=0,
+...                    iterations_per_component=3, weight_iterations=2)
+>>> [m["n_rollouts"] for m in ladips.optimize(svsl, task, None, None, rng)]
+[136, 86, 86, 136, 0]
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from .._validation import check_positive
 from ..learners import Learner
+from ..learners.base import CurriculumLearner, chooses_contexts
+from ..learners.svsl import check_curriculum_task
 from ..tasks.protocol import Task
 
 __all__ = ["optimize"]
 
 
+def _check_count(value: Any, name: str) -> int:
+    check_positive(value, name)
+    if int(value) != value:
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    return int(value)
+
+
 def optimize(
-    learner: Learner,
+    learner: Learner | CurriculumLearner,
     task: Task,
-    n_iterations: int,
-    n_samples: int,
+    n_iterations: int | None,
+    n_samples: int | None,
     rng: np.random.Generator,
     *,
-    callback: Callable[[int, Learner, dict[str, Any]], bool | None] | None = None,
+    callback: Callable[[int, Any, dict[str, Any]], bool | None] | None = None,
     progress: bool = False,
 ) -> list[dict[str, Any]]:
     """Run ``n_iterations`` of sample → evaluate → tell on ``task``.
@@ -40,27 +60,53 @@ def optimize(
     returning ``True`` stops the loop (that iteration's metrics are kept); ``progress`` shows a
     tqdm bar.
 
+    A learner that chooses its contexts (SVSL) draws its own contexts and batch sizes: then
+    ``n_samples`` must be None, the task must declare ``context_bounds``
+    (:func:`~ladips.learners.svsl.check_curriculum_task`), and the loop also stops when the
+    learner's schedule is done (``n_iterations=None``: only then).
+
     Returns
     -------
     history : list of dict
-        The metrics of each iteration, with ``mean_reward`` of the rollouts added.
+        The metrics of each iteration, with ``mean_reward`` of the rollouts added (NaN for an
+        iteration without rollouts).
     """
-    for name, value in (("n_iterations", n_iterations), ("n_samples", n_samples)):
-        check_positive(value, name)
-        if int(value) != value:
-            raise ValueError(f"{name} must be an integer, got {value!r}")
+    curriculum = chooses_contexts(learner)
+    if curriculum:
+        if n_samples is not None:
+            raise ValueError(
+                f"n_samples must be None for {type(learner).__name__}, which chooses its contexts "
+                f"and batch sizes, got {n_samples!r}"
+            )
+        check_curriculum_task(task, cast(CurriculumLearner, learner).policy)
+        total = None if n_iterations is None else _check_count(n_iterations, "n_iterations")
+        if total is None:
+            total = cast(CurriculumLearner, learner).n_iterations
+    else:
+        total = _check_count(n_iterations, "n_iterations")
+        size = _check_count(n_samples, "n_samples")
     history: list[dict[str, Any]] = []
-    steps = range(int(n_iterations))
+    steps: Any = range(total)
     if progress:
         from tqdm.auto import tqdm
 
         steps = tqdm(steps, desc=type(learner).__name__, unit="it")
     for it in steps:
-        contexts = task.sample_contexts(int(n_samples), rng)
-        thetas, components = learner.ask(contexts, rng, return_components=True)
-        rewards = task.evaluate(contexts, thetas, components=components)
-        metrics = learner.tell(contexts, thetas, rewards, components)
-        metrics["mean_reward"] = float(np.mean(rewards))
+        if curriculum:
+            learner = cast(CurriculumLearner, learner)
+            if learner.done:
+                break
+            asked = learner.ask(rng, return_components=True)
+            contexts, thetas, components = cast(tuple[np.ndarray, np.ndarray, np.ndarray], asked)
+            rewards = task.evaluate(contexts, thetas, components=components)
+            metrics = learner.tell(contexts, thetas, rewards)
+        else:
+            learner = cast(Learner, learner)
+            contexts = task.sample_contexts(size, rng)
+            thetas, components = learner.ask(contexts, rng, return_components=True)
+            rewards = task.evaluate(contexts, thetas, components=components)
+            metrics = learner.tell(contexts, thetas, rewards, components)
+        metrics["mean_reward"] = float(np.mean(rewards)) if rewards.size else float("nan")
         history.append(metrics)
         if callback is not None and callback(it, learner, metrics):
             break

@@ -84,8 +84,12 @@ def plot_curve(
     scale: str = "linear",
     rng: np.random.Generator | None = None,
     statistic: str = "mean",
+    x: str = "iteration",
 ) -> bool:
     """Draw curve ``key`` of every run on ``ax``: mean (or IQM) over trials and 95% bootstrap band.
+
+    Iterations where no trial has a value (between the evaluations of ``eval_every > 1``) are left
+    out.
 
     Parameters
     ----------
@@ -100,6 +104,10 @@ def plot_curve(
         For the bootstrap; default a fixed seed, so figures are reproducible.
     statistic : {"mean", "iqm"}
         Aggregate over trials (:func:`~ladips.experiments.stats.bootstrap_ci`).
+    x : {"iteration", "rollouts"}
+        The horizontal axis: iterations, or the learning rollouts so far (mean over trials,
+        :meth:`~ladips.experiments.results.RunResults.rollouts`) — the axis on which learners with
+        different batches compare.
 
     Returns
     -------
@@ -112,12 +120,16 @@ def plot_curve(
     if not series:
         return False
     negate = scale == "log-negative" and all(np.nanmax(v) < 0 for _, v in series)
+    if x not in ("iteration", "rollouts"):
+        raise ValueError(f"x must be 'iteration' or 'rollouts', got {x!r}")
     for k, (run, values) in enumerate(series):
+        keep = np.isfinite(values).any(axis=0)
+        steps = run.rollouts().mean(axis=0) if x == "rollouts" else np.arange(1, keep.size + 1)
+        values = values[:, keep]
         mean, low, high = bootstrap_ci(-values if negate else values, rng, statistic=statistic)
-        x = np.arange(1, values.shape[1] + 1)
         color = f"C{k % 10}"
-        ax.plot(x, mean, color=color, label=f"{run.label} ({values.shape[0]} trials)")
-        ax.fill_between(x, low, high, color=color, alpha=0.25, linewidth=0)
+        ax.plot(steps[keep], mean, color=color, label=f"{run.label} ({values.shape[0]} trials)")
+        ax.fill_between(steps[keep], low, high, color=color, alpha=0.25, linewidth=0)
     label = (ylabel or key) + (", IQM over trials" if statistic == "iqm" else "")
     if negate:
         ax.set_yscale("log")
@@ -126,7 +138,7 @@ def plot_curve(
         finite = np.concatenate([np.abs(v[np.isfinite(v)]) for _, v in series])
         positive = finite[finite > 0]
         ax.set_yscale("symlog", linthresh=float(positive.min()) if positive.size else 1.0)
-    ax.set_xlabel("iteration")
+    ax.set_xlabel("learning rollouts" if x == "rollouts" else "iteration")
     ax.set_ylabel(label)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
@@ -261,8 +273,11 @@ def plot_runs(
 
     Figures: ``trajectories`` (if the task stores them; of trial index ``trial``, default each run's
     first finished trial) and one per curve of :data:`CURVES` that the runs have (``best_reward``,
-    ``diversity``, ``mean_reward``, ``policy_reward``, ``active``) and aggregate of ``statistics`` ("mean" and/or "iqm";
-    the IQM curves are named ``<curve>_iqm``), each as PNG and SVG.
+    ``diversity``, ``mean_reward``, ``policy_reward``, ``active``, ``test_reward``,
+    ``test_success``, ``tell_K``) and aggregate of ``statistics`` ("mean" and/or "iqm"; the IQM
+    curves are named ``<curve>_iqm``), each as PNG and SVG. The curves are drawn over the learning
+    rollouts if a run's batch varies (a learner that chooses its contexts records ``rollouts``),
+    else over iterations.
     """
     if not runs:
         raise ValueError("runs: nothing to plot")
@@ -274,12 +289,13 @@ def plot_runs(
     if plot_trajectories(runs, axes, trial=trial):
         written += save_figure(fig, out / "trajectories")
     reward_axis = runs[0].presentation["reward_axis"]
+    x = "rollouts" if any(run.has("rollouts") for run in runs) else "iteration"
     for statistic in statistics:
         for key, (label, scale) in CURVES.items():
             scale = reward_axis if scale == "reward" else scale
             fig = _figure()
             ax = fig.add_subplot()
-            if plot_curve(runs, key, ax, ylabel=label, scale=scale, statistic=statistic):
+            if plot_curve(runs, key, ax, ylabel=label, scale=scale, statistic=statistic, x=x):
                 written += save_figure(fig, out / (key if statistic == "mean" else f"{key}_iqm"))
     return written
 

@@ -6,7 +6,15 @@ registered task that declares them. Reaching (paper Fig. 2): HiREPS (ε = 0.5, �
 α = ln 1 and LaDiPS α = ln 9.9 (ξ = 1, ε = 0.5, h = 2), K = 10, 20 trials × 100 iterations × 500
 rollouts. Table tennis (registered once ``ladips.tasks.TableTennis`` exists): LaDiPS (K = 8,
 ξ = 0.5, ε = 0.01, h = 3, α = ln 3, 50 rollouts per iteration, reuse ≤ 1000) against HiREPS,
-10 trials.
+10 trials. The obstacle reacher (``ladips reproduce svsl-obstacle``, issue 17): SVSL (the authors'
+settings, 20 component additions), LaDiPS (K = 10, α = ½ ln 10, ξ = 0.3, h = 0.5), HiREPS (K = 10)
+and contextual MORE (ξ = 0.1) at ≈ 760k–775k rollouts, 5 trials, compared on the test performance
+(success rate and reward of 1,000 uniform targets as the policy plays) over rollouts.
+
+A registration's configurations are reproduced under its ``paper_name`` (default the task's
+name). Budget overrides (``trials``, ``iterations``, ``samples``) apply to every configuration but
+those of a learner that chooses its contexts: its schedule (its hyper-parameters) fixes its
+iterations and rollouts.
 
 :func:`reproduce` runs every configuration into ``OUT/<name>/`` (resumable like ``ladips run``) on one
 executor, then writes ``OUT/figures/`` and the Markdown table ``OUT/results.md``
@@ -31,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from .._io import atomic_write_text
+from ..learners.base import chooses_contexts
 from ..tasks.protocol import DrawsFigures
 from .config import ExperimentConfig
 from .factory import build_task
@@ -42,7 +51,9 @@ from .stats import bootstrap_ci
 
 __all__ = [
     "ReproduceResult",
+    "budget_table",
     "paper_configs",
+    "paper_task",
     "paper_tasks",
     "reproduce",
     "results_table",
@@ -50,20 +61,49 @@ __all__ = [
 ]
 
 
+def _paper_names() -> dict[str, str]:
+    """``ladips reproduce`` name -> registered task, for the tasks that declare configurations."""
+    return {entry.paper_name or name: name for name, entry in TASKS.items() if entry.paper}
+
+
 def paper_tasks() -> list[str]:
-    """The registered tasks that declare the paper's configurations (``ladips reproduce`` choices)."""
-    return sorted(name for name, entry in TASKS.items() if entry.paper)
+    """The names of the registered tasks' configurations (``ladips reproduce`` choices: the task's
+    ``paper_name``, default its name)."""
+    return sorted(_paper_names())
+
+
+def paper_task(name: str) -> str:
+    """The registered task of the ``ladips reproduce`` name ``name`` ("svsl-obstacle" → "obstacle").
+
+    Raises
+    ------
+    ValueError
+        If no task declares configurations under ``name``.
+    """
+    names = _paper_names()
+    if name not in names:
+        raise ValueError(f"task must be one of {sorted(names)}, got {name!r}")
+    return names[name]
+
+
+_SCHEDULED = ("iterations", "samples")
+"""Budget fields a learner that chooses its contexts takes from its schedule."""
 
 
 def paper_configs(task: str = "reaching", **overrides: Any) -> list[tuple[str, ExperimentConfig]]:
-    """The paper's configurations of ``task`` with budget fields changed by ``overrides``
-    (``trials``, ``iterations``, ``samples``, ``seed``, ``workers``, ``task_options``, …)."""
-    if task not in paper_tasks():
-        raise ValueError(f"task must be one of {paper_tasks()}, got {task!r}")
-    return [
-        (name, ExperimentConfig(task=task, **fields, **overrides))
-        for name, fields in TASKS[task].paper
-    ]
+    """The configurations reproduced as ``task`` (:func:`paper_task`) with budget fields changed by
+    ``overrides`` (``trials``, ``iterations``, ``samples``, ``seed``, ``workers``,
+    ``task_options``, …); ``iterations`` and ``samples`` leave a learner that chooses its contexts
+    alone (its schedule fixes them)."""
+    name = paper_task(task)
+    configs = []
+    for folder, fields in TASKS[name].paper:
+        given = dict(overrides)
+        if chooses_contexts(ExperimentConfig(task=name, **fields).learner_entry.load()):
+            for key in _SCHEDULED:
+                given.pop(key, None)
+        configs.append((folder, ExperimentConfig(task=name, **fields, **given)))
+    return configs
 
 
 def _cell(values: np.ndarray, seed: int, row: int, column: str, fmt: str) -> str:
@@ -133,6 +173,26 @@ def trial_table(runs: list[RunResults]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def budget_table(runs: list[RunResults]) -> str:
+    """Markdown table of what each run spent per trial: iterations, learning rollouts (median
+    [min, max] over trials: a learner that chooses its contexts varies its batch) and wall time in
+    seconds (median [min, max]; from ``result.json``, not reproducible)."""
+    header = ["configuration", "K at start", "iterations", "rollouts per trial", "wall time [s]"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for run in runs:
+        rollouts = run.rollouts()[:, -1]
+        wall = np.array([sum(m.get("wall_time", [])) for m in run.meta])
+        cells = [
+            run.label,
+            str(run.config.components),
+            str(run.config.iterations),
+            f"{np.median(rollouts):.0f} [{rollouts.min():.0f}, {rollouts.max():.0f}]",
+            f"{np.median(wall):.1f} [{wall.min():.1f}, {wall.max():.1f}]",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 @dataclass
 class ReproduceResult:
     """Outcome of :func:`reproduce`: per-configuration outcomes, written figures, table path and
@@ -161,8 +221,7 @@ def reproduce(
     Parameters
     ----------
     task : str
-        A registered task with the paper's configurations (:func:`paper_tasks`: "reaching", and
-        "table-tennis" once it exists).
+        A name of :func:`paper_tasks` ("reaching", "table-tennis", "svsl-obstacle").
     out : path
         Output folder: ``out/<configuration>/`` run folders, ``out/figures/``, ``out/results.md``.
     command : str
@@ -190,7 +249,7 @@ def reproduce(
     figures += _task_figures(runs, out / "figures", animate)
     warnings = [w for w in map(untrained_warning, runs) if w is not None]
     table = out / "results.md"
-    atomic_write_text(table, _results_text(command, configs[0][1], runs, warnings))
+    atomic_write_text(table, _results_text(command, [c for _, c in configs], runs, warnings))
     return ReproduceResult(outcomes, figures, table, warnings)
 
 
@@ -213,18 +272,23 @@ def _task_figures(runs: list[RunResults], out: Path, animate: bool) -> list[Path
 
 
 def _results_text(
-    command: str, budget: ExperimentConfig, runs: list[RunResults], warnings: list[str]
+    command: str, configs: list[ExperimentConfig], runs: list[RunResults], warnings: list[str]
 ) -> str:
-    """``results.md``: the command and the budget, :func:`results_table`, the warnings and, for
-    tasks with summary metrics, :func:`trial_table`."""
+    """``results.md``: the command and the budget, :func:`results_table`, the warnings, for tasks
+    with summary metrics :func:`trial_table`, and :func:`budget_table`."""
     header = f"# Results of `{command}`\n\n" if command else "# Results\n\n"
-    header += (
-        f"{budget.trials} trials × {budget.iterations} iterations × {budget.samples} rollouts, "
-        f"K = {budget.components}, seed {budget.seed}; final iteration, mean over trials "
-        "[95% bootstrap interval].\n\n"
-    )
+    budget = configs[0]
+    if len({(c.components, c.iterations, c.samples) for c in configs}) == 1:
+        header += (
+            f"{budget.trials} trials × {budget.iterations} iterations × {budget.samples} "
+            f"rollouts, K = {budget.components}, seed {budget.seed}; "
+        )
+    else:
+        header += f"{budget.trials} trials, seed {budget.seed}, budgets under *Budget*; "
+    header += "final iteration, mean over trials [95% bootstrap interval].\n\n"
     notes = "".join(f"\n**Note:** {w}\n" for w in warnings)
     per_trial = trial_table(runs)
     if per_trial:
         per_trial = "\n## Per trial\n\n" + per_trial
-    return header + results_table(runs) + notes + per_trial
+    spent = "\n## Budget\n\n" + budget_table(runs)
+    return header + results_table(runs) + notes + per_trial + spent
