@@ -163,7 +163,7 @@ def test_reproduce_end_to_end_with_tiny_numbers(tmp_path, capsys):
     assert "ladips reproduce reaching --trials 2" in table
     # one summary row per configuration (2 trials each), then one row per trial
     assert table.count("| LaDiPS α=ln 1 | 2 |") == table.count("| LaDiPS α=ln 9.9 | 2 |") == 1
-    assert table.count("| LaDiPS") == 2 + 2 * 2
+    assert table.count("| LaDiPS") == 2 + 2 * 2 + 2  # and a row each in the budget table
     for stem in ("trajectories", "best_reward", "diversity"):
         assert (out / "figures" / f"{stem}.png").exists()
     assert sorted(p.name for p in out.iterdir()) == [
@@ -307,3 +307,20 @@ def test_each_learner_has_its_own_help_text(capsys):
     gating = "ε, bound on the expected KL of the gating update [ladips: default 0.5, in (0, inf)]"
     reweighting = "ε, bound on the KL of the sample reweighting [hireps, creps: default 0.5"
     assert f"{gating}; {reweighting}" in text
+
+
+def test_run_obstacle_with_svsl_and_a_tiny_schedule(tmp_path, capsys):
+    """A learner that chooses its contexts from the command line: its schedule from its flags."""
+    out = tmp_path / "svsl"
+    argv = ["run", "obstacle", "--algo", "svsl", "--n-additions", "1"]
+    argv += ["--iterations-per-component", "4", "--weight-iterations", "2", "--eval-every", "3"]
+    argv += ["--trials", "1", "--workers", "1", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    assert "SVSL: 1/1 trials completed" in capsys.readouterr().out
+    config = json.loads((out / "run.json").read_text())["config"]
+    assert (config["iterations"], config["components"], config["eval_every"]) == (10, 1, 3)
+    for stem in ("test_reward", "test_success", "tell_K"):
+        assert (out / "figures" / f"{stem}.png").exists()
+    # its length is its schedule: a different --iterations is refused in one line
+    assert main([*argv[:-2], "--iterations", "5", "--out", str(tmp_path / "x")]) == 2
+    assert "iterations: the trials of svsl last its schedule of 10" in capsys.readouterr().err

@@ -32,3 +32,22 @@ def reaching_config() -> ExperimentConfig:
         workers=1,
         params={"alpha": "ln2"},
     )
+
+
+SVSL_TINY = {"n_additions": 2, "iterations_per_component": 5, "weight_iterations": 3}
+"""A tiny SVSL schedule: 3 phases of 5 iterations and 3 weight steps (18 iterations)."""
+
+
+@pytest.fixture
+def svsl_config() -> ExperimentConfig:
+    """SVSL on the obstacle reacher with :data:`SVSL_TINY`, evaluated every 4 iterations: about
+    half a second per trial."""
+    return ExperimentConfig(
+        task="obstacle",
+        algorithm="svsl",
+        params=SVSL_TINY,
+        eval_every=4,
+        eval_samples=3,
+        trials=2,
+        workers=1,
+    )

@@ -221,3 +221,35 @@ def test_the_budget_is_resolved_to_plain_integers():
     budget = ExperimentConfig(task="quadratic").budget
     assert (budget.components, budget.iterations, budget.samples, budget.trials) == (4, 30, 100, 5)
     assert all(type(v) is int for v in vars(budget).values())
+
+
+def test_a_learner_that_chooses_contexts_takes_its_length_from_its_schedule():
+    config = ExperimentConfig(task="obstacle", algorithm="svsl")
+    # the authors' schedule: 61 phases of 350 iterations and 100 weight steps; K = 1 at the start
+    assert (config.iterations, config.components, config.max_samples) == (61 * 350 + 100, 1, 0)
+    assert config.display_label == "SVSL"  # its α is not the gating's entropy bound
+    short = config.replace(params={"n_additions": 2, "iterations_per_component": 5})
+    assert short.iterations == 3 * 5 + 100
+    assert short.replace(iterations=115) == short
+    with pytest.raises(ConfigError, match="iterations: the trials of svsl last its schedule"):
+        short.replace(iterations=20)
+    with pytest.raises(ConfigError, match="max_samples must be 0 for svsl"):
+        short.replace(max_samples=1000)
+    assert ExperimentConfig(task="obstacle", algorithm="ladips").components == 10
+
+
+def test_eval_every_is_checked_and_hashed_only_when_not_one():
+    config = ExperimentConfig(task="quadratic")
+    assert config.eval_every == 1
+    for bad in (0, -2, 1.5, "x"):
+        with pytest.raises(ConfigError, match="eval_every"):
+            config.replace(eval_every=bad)
+    # results written before eval_every existed keep their hash
+    old = config.to_dict()
+    del old["eval_every"]
+    assert ExperimentConfig.from_dict(old).trial_hash() == config.trial_hash()
+    changed = config.replace(eval_every=5)
+    assert changed.trial_hash() != config.trial_hash()
+    from ladips.experiments.config import config_changes
+
+    assert config_changes(old, changed) == "eval_every: 1 -> 5"

@@ -73,6 +73,21 @@ def test_local_pool_and_two_node_cluster_give_byte_identical_results(cluster, tm
     ).read_bytes()
 
 
+def test_svsl_on_the_cluster_gives_the_local_result_files(cluster, tmp_path):
+    """A learner that chooses its contexts runs on Ray like any other (issue 17)."""
+    from .conftest import SVSL_TINY
+
+    config = ExperimentConfig(
+        task="obstacle", algorithm="svsl", params=SVSL_TINY, eval_every=4, trials=2, seed=3
+    )
+    local = run_experiment(config, tmp_path / "local", workers=1, progress=False)
+    with RayExecutor(address=cluster.address) as executor:
+        remote = run_experiment(config, tmp_path / "ray", executor=executor, progress=False)
+    assert local.completed == remote.completed == [0, 1]
+    for index in (0, 1):
+        assert _npz(tmp_path / "local", index) == _npz(tmp_path / "ray", index)
+
+
 def _sweep(**base):
     return sweep_from_dict(
         {

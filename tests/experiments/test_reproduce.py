@@ -139,3 +139,78 @@ def reaching_runs_with_summary(reaching_config, tmp_path):
         runs.append(load_run(tmp_path / name))
     assert len(runs[0].presentation["summary"]) >= 2
     return runs
+
+
+def test_the_svsl_obstacle_comparison_of_issue_17():
+    import math
+
+    from ladips.experiments.reproduce import paper_task, paper_tasks
+
+    assert "svsl-obstacle" in paper_tasks() and paper_task("svsl-obstacle") == "obstacle"
+    configs = dict(paper_configs("svsl-obstacle"))
+    assert sorted(configs) == ["hireps", "ladips", "more", "svsl"]
+    svsl = configs["svsl"]
+    assert (svsl.algorithm, svsl.components, svsl.params["n_additions"]) == ("svsl", 1, 20)
+    assert svsl.iterations == 21 * 350 + 100 and svsl.eval_every == 250
+    for name in ("ladips", "hireps", "more"):
+        c = configs[name]
+        assert (c.iterations, c.samples, c.trials) == (1550, 500, 5)  # 775k rollouts
+    assert configs["ladips"].components == configs["hireps"].components == 10
+    ladips = configs["ladips"].params
+    assert (ladips["xi"], ladips["h"]) == (0.3, 0.5)
+    assert math.isclose(ladips["alpha"], 0.5 * math.log(10))
+    assert configs["more"].params["xi"] == 0.1
+    # budget overrides shorten the others; SVSL's schedule fixes its own length
+    short = dict(paper_configs("svsl-obstacle", trials=1, iterations=7, samples=60))
+    assert short["svsl"].iterations == svsl.iterations and short["svsl"].trials == 1
+    assert (short["hireps"].iterations, short["hireps"].samples) == (7, 60)
+
+
+@pytest.fixture
+def tiny_obstacle_comparison():
+    """The svsl-obstacle configurations with a tiny SVSL schedule, as 'tiny-obstacle'."""
+    from ladips.experiments.registry import TASKS, register_task
+    from ladips.tasks import PlanarObstacle
+
+    from .conftest import SVSL_TINY
+
+    entry = TASKS["obstacle"]
+    paper = tuple(
+        (name, {**fields, "params": SVSL_TINY, "eval_every": 6} if name == "svsl" else fields)
+        for name, fields in entry.paper
+        if name in ("svsl", "hireps")
+    )
+    register_task(
+        "tiny-obstacle",
+        PlanarObstacle,
+        options=(),
+        budget=entry.budget,
+        paper=paper,
+        paper_name="tiny-svsl-obstacle",
+    )
+    yield "tiny-svsl-obstacle"
+    TASKS.unregister("tiny-obstacle")
+
+
+def test_a_tiny_svsl_obstacle_comparison_writes_its_table_and_figures(
+    tiny_obstacle_comparison, tmp_path
+):
+    result = reproduce(
+        tiny_obstacle_comparison,
+        tmp_path,
+        progress=False,
+        trials=2,
+        iterations=4,
+        samples=60,
+        workers=1,
+    )
+    assert all(o.completed == [0, 1] and not o.failed for o in result.outcomes)
+    text = result.table.read_text()
+    assert "budgets under *Budget*" in text
+    rows = [line for line in text.split("## Per trial")[0].splitlines() if line.startswith("| ")]
+    assert "| success rate [%] | test reward | final K |" in rows[0]
+    assert rows[1].startswith("| SVSL | 2 |") and rows[2].startswith("| HiREPS | 2 |")
+    budget = text.split("## Budget")[1]
+    assert "| SVSL | 1 | 18 |" in budget and "| HiREPS | 10 | 4 | 240 [240, 240] |" in budget
+    names = {p.name for p in result.figures}
+    assert {"test_success.png", "test_reward.svg", "tell_K.png"} <= names

@@ -53,6 +53,23 @@ def test_interrupted_trial_is_marked_and_resumes_bit_identically(toy_config, tmp
     assert execute_trial(config, 0, tmp_path / "resumed")["state"] == "skipped"
 
 
+def test_an_interrupted_svsl_trial_resumes_to_identical_files(svsl_config, tmp_path, monkeypatch):
+    """A learner that chooses its contexts (SVSL: K grows, batches vary) resumes bit for bit; its
+    checkpoints are written at the evaluated iterations (eval_every = 4)."""
+    execute_trial(svsl_config, 0, tmp_path / "straight")
+    _interrupt_at(monkeypatch, 10)
+    with pytest.raises(KeyboardInterrupt):
+        execute_trial(svsl_config, 0, tmp_path / "resumed")
+    folder = trial_folder(tmp_path / "resumed", 0)
+    assert read_status(folder)["iteration"] == 10
+    assert load_checkpoint(folder, svsl_config, 0).iteration == 8
+    monkeypatch.undo()
+    summary = execute_trial(svsl_config, 0, tmp_path / "resumed")
+    assert summary == {"index": 0, "state": "completed", "resumed_from": 8}
+    straight = trial_folder(tmp_path / "straight", 0) / "result.npz"
+    assert (folder / "result.npz").read_bytes() == straight.read_bytes()
+
+
 def test_failed_trial_records_its_traceback_and_others_complete(toy_config, tmp_path, monkeypatch):
     real_step = runner.step
 

@@ -195,3 +195,126 @@ def test_the_activity_threshold_is_the_policys():
     from ladips.policy import ACTIVE_THRESHOLD
 
     assert trial.ACTIVE_THRESHOLD is ACTIVE_THRESHOLD
+
+
+# ---------------------------------------------------------------- learners that choose contexts
+
+
+def test_a_svsl_trial_runs_its_schedule_and_records_rollouts_and_test_performance(svsl_config):
+    result = run_trial(svsl_config, 0)
+    a = result.arrays
+    assert svsl_config.iterations == 18 and a["mean_reward"].shape == (18,)
+    # the batch varies: rollouts are the cumulative sum of each iteration's
+    np.testing.assert_array_equal(a["rollouts"], np.cumsum(a["tell_n_rollouts"]))
+    assert a["tell_n_rollouts"][-1] == 0  # weight steps after the first draw nothing
+    # per-component arrays over the K of each iteration, padded with NaN to the largest K
+    K = a["tell_K"]
+    K_max = int(K.max())
+    assert K_max > 1 and a["tell_updated"].shape == (18, K_max) == a["sub_reward"].shape
+    for row, k in zip(a["tell_entropy"], K, strict=True):
+        assert np.isfinite(row[:k]).all() or k < K_max  # removal shrinks the last row's K
+    assert np.isnan(a["tell_entropy"][0, 1:]).all() and np.isfinite(a["tell_entropy"][0, 0])
+    # evaluated after iterations 4, 8, 12, 16 and the last; NaN rows between
+    evaluated = np.isfinite(a["test_success"])
+    assert np.flatnonzero(evaluated).tolist() == [3, 7, 11, 15, 17]
+    assert np.all(np.isfinite(a["test_reward"]) == evaluated)
+    assert np.all(np.isfinite(a["gating_entropy"]) == evaluated)
+    # the final policy, its K and the summary the obstacle task reports
+    final_K = a["policy_A"].shape[0]
+    assert a["policy_context_mean"].shape == (final_K, 2) and a["final_active"].shape == (final_K,)
+    assert a["summary_components"] == final_K == K[-1]
+    assert a["summary_success"] == 100 * a["test_success"][-1]
+    assert [s["name"] for s in result.presentation["summary"]] == [
+        "success",
+        "test_reward",
+        "components",
+    ]
+
+
+def test_a_svsl_trial_is_a_pure_function_and_restores_from_a_pickle(svsl_config):
+    first = run_trial(svsl_config, 1).arrays
+    task = build_task(svsl_config)
+    state = start_trial(svsl_config, 1, task)
+    for _ in range(9):
+        step(state, task)
+    state = pickle.loads(pickle.dumps(state))
+    while not state.done:
+        step(state, task)
+    again = finish(state, task).arrays
+    assert sorted(first) == sorted(again)
+    for key in first:
+        np.testing.assert_array_equal(first[key], again[key], err_msg=key)
+
+
+def test_eval_every_one_is_todays_trial_and_more_leaves_nan_rows(toy_config):
+    before = run_trial(toy_config, 0).arrays
+    same = toy_config.replace(eval_every=1)
+    assert same.trial_hash() == toy_config.trial_hash()
+    after = run_trial(same, 0).arrays
+    assert sorted(before) == sorted(after)
+    for key in before:
+        np.testing.assert_array_equal(before[key], after[key], err_msg=key)
+    sparse_config = toy_config.replace(eval_every=2)
+    assert sparse_config.trial_hash() != toy_config.trial_hash()
+    sparse = run_trial(sparse_config, 0).arrays
+    # evaluated after iteration 2 and after the last (3); learning untouched by the evaluation
+    assert np.isnan(sparse["sub_reward"][0]).all() and np.isfinite(sparse["sub_reward"][1:]).all()
+    np.testing.assert_array_equal(sparse["mean_reward"], before["mean_reward"])
+    np.testing.assert_array_equal(sparse["policy_A"], before["policy_A"])
+
+
+def test_metrics_log_pads_per_component_arrays_whose_k_changes():
+    log = MetricsLog()
+    log.append({"kl": np.ones(1), "trained": np.array([True]), "m": np.ones((1, 2))})
+    log.append({"kl": np.full(3, 2.0), "trained": np.array([True, False, True])})
+    log.append({"kl": np.full(2, 3.0), "m": np.zeros((2, 3))})  # another trailing shape: dropped
+    arrays = log.arrays()
+    assert sorted(arrays) == ["kl", "trained"]
+    nan = np.nan
+    np.testing.assert_array_equal(arrays["kl"], [[1, nan, nan], [2, 2, 2], [3, 3, nan]])
+    np.testing.assert_array_equal(arrays["trained"], [[1, nan, nan], [1, 0, 1], [nan] * 3])
+
+
+class ObstacleWithoutBounds:
+    """The obstacle reacher with SVSL's start but without ``context_bounds``."""
+
+    def __init__(self) -> None:
+        from ladips.tasks import PlanarObstacle
+
+        self._task = PlanarObstacle()
+        self.dim_context, self.dim_theta = 2, self._task.dim_theta
+        self.component_start = self._task.component_start
+
+    def sample_contexts(self, n, rng):
+        return self._task.sample_contexts(n, rng)
+
+    def evaluate(self, contexts, thetas, components=None):
+        return self._task.evaluate(contexts, thetas)
+
+    def initial_policy(self, K, rng):
+        return self._task.initial_policy(K, rng)
+
+    def initial_local_experts(self, K, rng):
+        return self._task.initial_local_experts(K, rng)
+
+
+def test_a_learner_that_chooses_contexts_needs_a_task_that_accepts_them(svsl_config):
+    import ladips
+    from ladips.experiments import ConfigError
+    from ladips.experiments.factory import check_available
+    from ladips.learners import SVSL
+    from ladips.tasks import ContextualQuadratic
+
+    no_bounds = svsl_config.replace(task=f"{__name__}:ObstacleWithoutBounds")
+    with pytest.raises(ConfigError, match="does not declare the contexts it accepts"):
+        check_available(no_bounds)
+    # a task without SVSL's start: the error names the task and the method
+    with pytest.raises(ConfigError, match=r"'quadratic'.*initial_local_experts"):
+        check_available(svsl_config.replace(task="quadratic", task_options={}))
+    # optimize checks the same
+    rng = np.random.default_rng(0)
+    learner = SVSL(ObstacleWithoutBounds().initial_local_experts(1, rng), n_additions=0)
+    with pytest.raises(ValueError, match="context_bounds"):
+        ladips.optimize(learner, ContextualQuadratic(dim_context=2), None, None, rng)
+    with pytest.raises(ValueError, match="n_samples must be None"):
+        ladips.optimize(learner, ladips.tasks.PlanarObstacle(), 3, 100, rng)

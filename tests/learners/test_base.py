@@ -136,6 +136,36 @@ def test_every_learner_reports_the_core_metrics_with_their_shapes(cls, K, max_sa
         assert m["n_samples"] <= max(60, max_samples)
 
 
+def test_svsl_reports_the_core_metrics_over_the_k_of_each_iteration():
+    """SVSL (a learner that chooses its contexts) passes the same check: its per-component metrics
+    are over the components of the iteration, whose number grows with each addition."""
+    from ladips.learners import SVSL
+    from ladips.learners.base import CORE_METRICS, check_core_metrics
+    from ladips.tasks import PlanarObstacle
+
+    rng = np.random.default_rng(0)
+    task = PlanarObstacle()
+    learner = SVSL(
+        task.initial_local_experts(1, rng),
+        start=task.component_start,
+        n_additions=2,
+        iterations_per_component=4,
+        weight_iterations=2,
+    )
+    seen = set()
+    while not learner.done:
+        contexts, thetas = learner.ask(rng)
+        K = learner.policy.n_components
+        m = learner.tell(contexts, thetas, task.evaluate(contexts, thetas))
+        check_core_metrics(m, K)
+        assert set(CORE_METRICS) <= set(m)
+        for key in ("updated", "starved", "failed"):
+            assert m[key].dtype == bool
+        assert np.all(m["updated"].astype(int) + m["starved"] + m["failed"] <= 1)
+        seen.add(K)
+    assert seen == {1, 2, 3}
+
+
 def test_check_core_metrics_names_the_missing_or_misshaped_key():
     from ladips.learners.base import check_core_metrics
 

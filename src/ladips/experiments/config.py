@@ -434,7 +434,8 @@ class ExperimentConfig:
         return name
 
     def replace(self, **changes: Any) -> ExperimentConfig:
-        """A new configuration with some fields changed (validated again)."""
+        """A new configuration with some fields changed (validated again; the iterations of a
+        learner that chooses its contexts follow its changed schedule unless given)."""
         data = self.to_dict()
         data.pop("format")
         unknown = [key for key in changes if key not in data]
@@ -443,6 +444,10 @@ class ExperimentConfig:
                 f"unknown configuration field {unknown[0]!r}{suggest(unknown[0], data)}"
             )
         data.update(changes)
+        if "iterations" not in changes and chooses_contexts(
+            _resolve(ALGORITHMS, data["algorithm"], "algorithm").load()
+        ):
+            data["iterations"] = None  # derived again from the (changed) schedule
         return ExperimentConfig(**data)
 
     # ------------------------------------------------------------------ serialisation
@@ -534,12 +539,12 @@ def config_changes(old: Mapping[str, Any] | ExperimentConfig, new: ExperimentCon
     'params.xi: 1 -> 2, samples: 50 -> 60'
     """
     before = _flatten(old.to_dict() if isinstance(old, ExperimentConfig) else old)
+    before = {**_HASHED_UNLESS_DEFAULT, **before}  # a field added later: its earlier behaviour
     after = _flatten(new.to_dict())
     changed = [
         f"{key}: {_show(before.get(key))} -> {_show(after.get(key))}"
         for key in sorted(set(before) | set(after))
-        if key.split(".")[0] not in _NOT_HASHED
-        and before.get(key, _HASHED_UNLESS_DEFAULT.get(key)) != after.get(key)
+        if key.split(".")[0] not in _NOT_HASHED and before.get(key) != after.get(key)
     ]
     if changed:
         return ", ".join(changed)
