@@ -46,7 +46,8 @@ def line():
 def test_the_package_registers_only_what_exists():
     assert {"reaching", "quadratic", "four-optima"} <= set(TASKS)
     assert ("table-tennis" in TASKS) == isinstance(getattr(ladips.tasks, "TableTennis", None), type)
-    assert set(ALGORITHMS) == {"ladips", "more", "hireps", "creps"}
+    assert set(ALGORITHMS) == {"ladips", "more", "hireps", "creps", "svsl"}
+    assert ALGORITHMS["svsl"].policy == "local_experts" and "obstacle" in TASKS
     assert ALGORITHMS["more"].flat and not ALGORITHMS["ladips"].flat
     assert TASKS["reaching"].load() is ladips.tasks.PlanarReaching
 

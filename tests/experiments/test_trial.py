@@ -128,7 +128,7 @@ def test_finish_refuses_an_unfinished_state(toy_config):
 def test_metrics_log_fills_missing_values_and_drops_inconsistent_ones():
     log = MetricsLog()
     log.append({"a": 1.0, "b": np.ones(2), "name": "x", "c": np.ones(2)})
-    log.append({"b": np.zeros(2), "c": np.ones(3)})
+    log.append({"b": np.zeros(2), "c": np.ones((2, 3))})  # another trailing shape: dropped
     arrays = log.arrays()
     assert sorted(arrays) == ["a", "b"]
     np.testing.assert_array_equal(arrays["a"], [1.0, np.nan])
