@@ -112,3 +112,29 @@ def test_a_sweep_takes_max_samples_as_an_integer_or_auto():
     ]
     with pytest.raises(ConfigError, match="max_samples must be 0 \\(no reuse\\), 'auto' or ≥"):
         sweep_from_dict({"base": BASE, "grid": {"max_samples": [30]}, "skip_invalid": False})
+
+
+def test_a_sweep_over_svsls_schedule_derives_each_points_length(tmp_path):
+    """A learner that chooses its contexts in a sweep: every point's iterations follow its own
+    schedule."""
+    from ladips.experiments.results import load_run
+
+    from .conftest import SVSL_TINY
+
+    sweep = sweep_from_dict(
+        {
+            "base": {
+                "task": "obstacle",
+                "algorithm": "svsl",
+                "params": SVSL_TINY,
+                "trials": 1,
+                "eval_every": 4,
+                "workers": 1,
+            },
+            "grid": {"n_additions": [1, 2]},
+        }
+    )
+    outcome = run_sweep(sweep, tmp_path, progress=False)
+    assert (outcome.completed, outcome.failed) == (2, {})
+    lengths = [load_run(tmp_path / p.name).stack("tell_K").shape[1] for p in sweep.points]
+    assert lengths == [2 * 5 + 3, 3 * 5 + 3]
