@@ -128,7 +128,9 @@ def plot_curve(
         values = values[:, keep]
         mean, low, high = bootstrap_ci(-values if negate else values, rng, statistic=statistic)
         color = f"C{k % 10}"
-        ax.plot(steps[keep], mean, color=color, label=f"{run.label} ({values.shape[0]} trials)")
+        marker = "o" if values.shape[1] == 1 else None  # one evaluation: a point, not a line
+        legend = f"{run.label} ({values.shape[0]} trials)"
+        ax.plot(steps[keep], mean, color=color, marker=marker, label=legend)
         ax.fill_between(steps[keep], low, high, color=color, alpha=0.25, linewidth=0)
     label = (ylabel or key) + (", IQM over trials" if statistic == "iqm" else "")
     if negate:
