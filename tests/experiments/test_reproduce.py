@@ -106,7 +106,7 @@ def test_tiny_table_tennis_reproduction(tmp_path):
     rows = [line for line in text.splitlines() if line.startswith("| ")]
     assert "landing rate" in rows[0] and "0.2 m of centre" in rows[0]  # the column the task names
     assert "targets reached (of 3)" in rows[0] and "n/a" not in text
-    assert "## Per trial" in text and len(rows) == 1 + 2 + 1 + 2 * 2
+    assert "## Per trial" in text and len(rows) == 1 + 2 + 1 + 2 * 2 + 1 + 2  # and the budget
 
 
 def test_a_cells_interval_does_not_depend_on_the_other_columns(reaching_runs_with_summary):
