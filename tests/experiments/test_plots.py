@@ -130,3 +130,35 @@ def test_trajectory_figure_draws_the_grey_poses() -> None:
     greys = [line for line in ax.lines if line.get_linewidth() == 0.8]
     assert len(greys) == 2 * 11
     plt.close(fig)
+
+
+def test_curves_of_a_learner_with_varying_batches_are_drawn_over_rollouts(tmp_path):
+    """A run with ``rollouts`` (SVSL) puts every run of the figure on the rollouts axis; the
+    iterations without evaluation (NaN rows) are left out of the curve."""
+    from matplotlib.figure import Figure
+
+    from ladips.experiments import ExperimentConfig, run_experiment
+    from ladips.experiments.plots import plot_curve
+    from ladips.experiments.results import load_run
+
+    from .conftest import SVSL_TINY
+
+    svsl = ExperimentConfig(
+        task="obstacle", algorithm="svsl", params=SVSL_TINY, eval_every=4, trials=1, workers=1
+    )
+    more = ExperimentConfig(
+        task="obstacle", algorithm="more", iterations=3, samples=50, trials=1, workers=1
+    )
+    runs = []
+    for name, config in (("svsl", svsl), ("more", more)):
+        run_experiment(config, tmp_path / name, progress=False)
+        runs.append(load_run(tmp_path / name))
+    np.testing.assert_array_equal(runs[1].rollouts(), [[50, 100, 150]])
+    ax = Figure().add_subplot()
+    assert plot_curve(runs, "test_success", ax, x="rollouts")
+    svsl_line, more_line = ax.get_lines()
+    np.testing.assert_array_equal(
+        svsl_line.get_xdata(), runs[0].stack("rollouts")[0, [3, 7, 11, 15, 17]]
+    )
+    np.testing.assert_array_equal(more_line.get_xdata(), [50, 100, 150])  # eval_every = 1
+    assert ax.get_xlabel() == "learning rollouts"

@@ -184,7 +184,7 @@ def tiny_obstacle_comparison():
         "tiny-obstacle",
         PlanarObstacle,
         options=(),
-        budget=entry.budget,
+        budget={**entry.budget, "components": 2},
         paper=paper,
         paper_name="tiny-svsl-obstacle",
     )
@@ -192,18 +192,33 @@ def tiny_obstacle_comparison():
     TASKS.unregister("tiny-obstacle")
 
 
+def _tiny_comparison(name, out):
+    return reproduce(name, out, progress=False, trials=2, iterations=4, samples=60, workers=1)
+
+
+@pytest.mark.slow
 def test_a_tiny_svsl_obstacle_comparison_writes_its_table_and_figures(
     tiny_obstacle_comparison, tmp_path
 ):
-    result = reproduce(
-        tiny_obstacle_comparison,
-        tmp_path,
-        progress=False,
-        trials=2,
-        iterations=4,
-        samples=60,
-        workers=1,
-    )
+    """With its 28 figures (12 s); the default suite's short form skips the figures."""
+    result = _tiny_comparison(tiny_obstacle_comparison, tmp_path)
+    _check_tiny_comparison(result)
+    names = {p.name for p in result.figures}
+    assert {"test_success.png", "test_reward.svg", "tell_K.png", "test_success_iqm.png"} <= names
+
+
+def test_a_tiny_svsl_obstacle_comparison_writes_its_table(
+    tiny_obstacle_comparison, tmp_path, monkeypatch
+):
+    import importlib
+
+    module = importlib.import_module("ladips.experiments.reproduce")  # the function shadows it
+    monkeypatch.setattr(module, "plot_runs", lambda runs, out, statistics: [])
+    result = _tiny_comparison(tiny_obstacle_comparison, tmp_path)
+    _check_tiny_comparison(result)
+
+
+def _check_tiny_comparison(result):
     assert all(o.completed == [0, 1] and not o.failed for o in result.outcomes)
     text = result.table.read_text()
     assert "budgets under *Budget*" in text
@@ -211,6 +226,4 @@ def test_a_tiny_svsl_obstacle_comparison_writes_its_table_and_figures(
     assert "| success rate [%] | test reward | final K |" in rows[0]
     assert rows[1].startswith("| SVSL | 2 |") and rows[2].startswith("| HiREPS | 2 |")
     budget = text.split("## Budget")[1]
-    assert "| SVSL | 1 | 18 |" in budget and "| HiREPS | 10 | 4 | 240 [240, 240] |" in budget
-    names = {p.name for p in result.figures}
-    assert {"test_success.png", "test_reward.svg", "tell_K.png"} <= names
+    assert "| SVSL | 1 | 18 |" in budget and "| HiREPS | 2 | 4 | 240 [240, 240] |" in budget
