@@ -235,6 +235,8 @@ def test_a_learner_that_chooses_contexts_takes_its_length_from_its_schedule():
         short.replace(iterations=20)
     with pytest.raises(ConfigError, match="max_samples must be 0 for svsl"):
         short.replace(max_samples=1000)
+    # a task's reuse budget is for the other learners (table tennis keeps 1000 samples)
+    assert ExperimentConfig(task="table-tennis", algorithm="svsl").max_samples == 0
     assert ExperimentConfig(task="obstacle", algorithm="ladips").components == 10
 
 

@@ -277,11 +277,13 @@ def _check_budget(
             default = algo.components
         if name == "iterations" and curriculum:
             value = _schedule_length(config, algo, params)
-        if name == "max_samples" and curriculum and value not in (None, 0):
-            raise ConfigError(
-                f"max_samples must be 0 for {config.algorithm}, which keeps its own samples "
-                f"(a learner that chooses its contexts), got {value!r}"
-            )
+        if name == "max_samples" and curriculum:
+            if value not in (None, 0):
+                raise ConfigError(
+                    f"max_samples must be 0 for {config.algorithm}, which keeps its own samples "
+                    f"(a learner that chooses its contexts), got {value!r}"
+                )
+            default = 0  # whatever the task's budget says for the other learners
         value = default if value is None else value
         if name == "max_samples":
             try:
