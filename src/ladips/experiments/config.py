@@ -316,11 +316,11 @@ class ExperimentConfig:
     Parameters
     ----------
     task : str
-        A name of :data:`TASKS` ("reaching", "quadratic", "four-optima", …), an entry point of group
-        ``ladips.tasks``, or an import path "package.module:Class".
+        A name of :data:`TASKS` ("reaching", "obstacle", "quadratic", "four-optima", …), an entry
+        point of group ``ladips.tasks``, or an import path "package.module:Class".
     algorithm : str
-        A name of :data:`ALGORITHMS` ("ladips", "hireps", "more", "creps"), an entry point of group
-        ``ladips.learners``, or an import path "package.module:Class".
+        A name of :data:`ALGORITHMS` ("ladips", "hireps", "more", "creps", "svsl"), an entry point of
+        group ``ladips.learners``, or an import path "package.module:Class".
     task_options : mapping, optional
         Task constructor options (reaching: ``tracking`` = "dynamics" | "ideal"; an import-path
         task: its constructor's keyword arguments).
