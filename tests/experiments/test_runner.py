@@ -153,20 +153,22 @@ def test_a_trial_running_in_a_live_process_is_not_taken_over(toy_config, tmp_pat
         sleeper.wait()
 
 
-def _cli(out, *, iterations, trials, workers):
-    """`ladips run` of a small quadratic experiment into ``out``."""
+SVSL_RUN = ["obstacle", "--algo", "svsl", "--n-additions", "2", "--iterations-per-component", "20"]
+SVSL_RUN += ["--weight-iterations", "5"]
+"""`ladips run` arguments of a small SVSL experiment: 3 × 20 + 5 = 65 iterations."""
+
+
+def _cli(out, *, iterations, trials, workers, run=None):
+    """`ladips run` of a small quadratic experiment (or of the task and learner ``run``, whose
+    length is ``iterations``) into ``out``."""
+    if run is None:
+        run = ["quadratic", "--iterations", str(iterations), "--samples", "40", "--components", "2"]
     return [
         sys.executable,
         "-m",
         "ladips",
         "run",
-        "quadratic",
-        "--iterations",
-        str(iterations),
-        "--samples",
-        "40",
-        "--components",
-        "2",
+        *run,
         "--trials",
         str(trials),
         "--workers",
@@ -202,12 +204,12 @@ def _gone(pid):
         return False
 
 
-def _signal_run(out, sig, iterations, trials, workers, at_iteration):
+def _signal_run(out, sig, iterations, trials, workers, at_iteration, run=None):
     """Start ``ladips run``, send ``sig`` to its main process once every trial has checkpointed
     ``at_iteration``, and require it to stop within 10 s; return the process, its stderr and the
     pids of its trials' processes."""
     proc = subprocess.Popen(
-        _cli(out, iterations=iterations, trials=trials, workers=workers),
+        _cli(out, iterations=iterations, trials=trials, workers=workers, run=run),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -227,13 +229,13 @@ def _signal_run(out, sig, iterations, trials, workers, at_iteration):
     return proc, err, pids
 
 
-def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60):
+def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60, run=None):
     """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded), check
     that its trial processes ended, resume it, and check that the result files are byte-identical to an uninterrupted run's. Returns the
     interrupted run's stderr and the statuses of its trials."""
     out = tmp_path / "interrupted"
     target = int(np.random.default_rng(seed).integers(3, iterations // 3))
-    _, err, pids = _signal_run(out, sig, iterations, trials, workers, target)
+    _, err, pids = _signal_run(out, sig, iterations, trials, workers, target, run)
     deadline = time.monotonic() + 10
     while not all(_gone(pid) for pid in pids) and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -259,6 +261,15 @@ def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60
 def test_sigkill_then_resume_gives_the_same_result_files(tmp_path):
     """A run killed with SIGKILL at a random iteration resumes to byte-identical results."""
     _interrupt_and_resume(tmp_path, signal.SIGKILL, workers=1, trials=1, seed=3)
+
+
+@pytest.mark.slow
+def test_a_svsl_run_killed_with_sigkill_resumes_to_the_same_result_files(tmp_path):
+    """Issue 17: kill and resume of an SVSL run (K grows, batches vary) give identical files; 10 s,
+    the default suite's short form is test_an_interrupted_svsl_trial_resumes_to_identical_files."""
+    _interrupt_and_resume(
+        tmp_path, signal.SIGKILL, workers=1, trials=1, seed=6, iterations=65, run=SVSL_RUN
+    )
 
 
 def test_sigkill_of_the_main_process_ends_its_workers_and_resumes(tmp_path):
