@@ -255,3 +255,13 @@ def test_eval_every_is_checked_and_hashed_only_when_not_one():
     from ladips.experiments.config import config_changes
 
     assert config_changes(old, changed) == "eval_every: 1 -> 5"
+
+
+def test_eval_every_defaults_to_the_learners_registration():
+    svsl = ExperimentConfig(task="obstacle", algorithm="svsl")
+    assert svsl.eval_every == 250 and svsl.replace(eval_every=5).eval_every == 5
+    ladips_ = ExperimentConfig(task="obstacle", algorithm="ladips")
+    assert ladips_.eval_every == 1 and ladips_.iterations == 1550
+    # another algorithm: its own default period and, for SVSL, its schedule's length
+    again = ladips_.replace(algorithm="svsl", params={}, components=1)
+    assert (again.eval_every, again.iterations) == (250, svsl.iterations)

@@ -145,10 +145,9 @@ def _add_budget(p: argparse.ArgumentParser, *, full: bool) -> None:
         g.add_argument(
             "--eval-every",
             type=_positive,
-            default=1,
             metavar="N",
-            help="evaluate the policy every N iterations and after the last (default 1; SVSL's "
-            "thousands of iterations: a few hundred)",
+            help="evaluate the policy every N iterations and after the last (default 1; svsl: "
+            "250 of its thousands of iterations)",
         )
     g.add_argument("--seed", type=_int, default=0, help="experiment seed (default 0)")
 

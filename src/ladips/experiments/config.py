@@ -347,10 +347,11 @@ class ExperimentConfig:
         Entropy of the experiment's :class:`numpy.random.SeedSequence`.
     eval_samples : int
         Evaluation rollouts per sub-policy and iteration (not counted in the learning budget).
-    eval_every : int
+    eval_every : int, optional
         Evaluate the policy after every this many iterations and after the last (1: every
-        iteration); the evaluation metrics are NaN in the other rows (docs/experiments.md). Long
-        schedules (SVSL: 7,000–21,000 iterations) are evaluated every few hundred.
+        iteration); the evaluation metrics are NaN in the other rows (docs/experiments.md).
+        Default: the learner's registration, 1 but for SVSL, whose 7,000–21,000 short iterations
+        are evaluated every 250.
     nonfinite : {"raise", "drop"}
         What the learner does with NaN or infinite rewards of a task: stop the trial with an error
         naming the samples (default), or drop them (counted in the metric ``tell_dropped``).
@@ -371,7 +372,7 @@ class ExperimentConfig:
     trials: int | None = None
     seed: int = 0
     eval_samples: int = DEFAULT_EVAL_SAMPLES
-    eval_every: int = 1
+    eval_every: int | None = None
     nonfinite: str = "raise"
     workers: int = 0
     label: str = ""
@@ -384,7 +385,9 @@ class ExperimentConfig:
         budget = _check_budget(self, task, algo, params)
         seed = _check_int(self.seed, "seed", 0)
         eval_samples = _check_int(self.eval_samples, "eval_samples", 1)
-        eval_every = _check_int(self.eval_every, "eval_every", 1)
+        eval_every = _check_int(
+            algo.eval_every if self.eval_every is None else self.eval_every, "eval_every", 1
+        )
         workers = _check_int(self.workers, "workers", 0)
         _check_choice(self.nonfinite, "nonfinite", NONFINITE_CHOICES)
         if not isinstance(self.label, str):
@@ -437,7 +440,8 @@ class ExperimentConfig:
 
     def replace(self, **changes: Any) -> ExperimentConfig:
         """A new configuration with some fields changed (validated again; the iterations of a
-        learner that chooses its contexts follow its changed schedule unless given)."""
+        learner that chooses its contexts follow its changed schedule, and ``eval_every`` a changed
+        algorithm's default, unless given)."""
         data = self.to_dict()
         data.pop("format")
         unknown = [key for key in changes if key not in data]
@@ -450,6 +454,8 @@ class ExperimentConfig:
             _resolve(ALGORITHMS, data["algorithm"], "algorithm").load()
         ):
             data["iterations"] = None  # derived again from the (changed) schedule
+        if "algorithm" in changes and "eval_every" not in changes:
+            data["eval_every"] = None  # the new learner's default
         return ExperimentConfig(**data)
 
     # ------------------------------------------------------------------ serialisation

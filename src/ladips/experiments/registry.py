@@ -271,6 +271,9 @@ class LearnerEntry:
         ``start=task.component_start`` and ``nonfinite``).
     components : int, optional
         The K its configurations default to (None: the task's; SVSL: 1, as its authors start).
+    eval_every : int
+        The ``eval_every`` its configurations default to (SVSL: 250 of its thousands of short
+        iterations; 1: every iteration).
     """
 
     WHAT: ClassVar[str] = "a class"
@@ -281,6 +284,7 @@ class LearnerEntry:
     flat: bool = False
     policy: str = "mixture"
     components: int | None = None
+    eval_every: int = 1
 
     def __post_init__(self) -> None:
         if self.policy not in INITIAL_POLICIES:
@@ -502,13 +506,15 @@ def register_learner(
     flat: bool = False,
     policy: str = "mixture",
     components: int | None = None,
+    eval_every: int = 1,
     override: bool = False,
 ) -> LearnerEntry:
     """Register a learner class (a :class:`ladips.Learner` subclass with ``Params``, or a
     curriculum learner, :class:`~ladips.learners.base.CurriculumLearner`) under ``name``.
 
     ``label`` names it in legends and tables; ``flat=True`` for a single-component learner;
-    ``policy`` the initial policy it needs and ``components`` its default K (:class:`LearnerEntry`).
+    ``policy`` the initial policy it needs, ``components`` its default K and ``eval_every`` its
+    default evaluation period (:class:`LearnerEntry`).
     """
     return ALGORITHMS.register(
         name,
@@ -517,6 +523,7 @@ def register_learner(
         flat=flat,
         policy=policy,
         components=components,
+        eval_every=eval_every,
         override=override,
     )
 
@@ -583,7 +590,9 @@ def _register_builtins() -> None:
     register_learner("more", learners.ContextualMORE, label="C-MORE", flat=True)
     register_learner("hireps", learners.HiREPS, label="HiREPS")
     register_learner("creps", learners.CREPS, label="C-REPS", flat=True)
-    register_learner("svsl", learners.SVSL, label="SVSL", policy="local_experts", components=1)
+    register_learner(
+        "svsl", learners.SVSL, label="SVSL", policy="local_experts", components=1, eval_every=250
+    )
 
     _register_reaching()
     _register_toys()
@@ -681,12 +690,7 @@ def _register_obstacle() -> None:
         paper=(
             (  # the authors' settings but 20 of their 60 additions: ≈ 760k rollouts
                 "svsl",
-                {
-                    "algorithm": "svsl",
-                    "params": {"n_additions": 20},
-                    "eval_every": 250,
-                    "label": "SVSL",
-                },
+                {"algorithm": "svsl", "params": {"n_additions": 20}, "label": "SVSL"},
             ),
             (  # the best of a sweep (issue 17)
                 "ladips",
