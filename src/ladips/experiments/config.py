@@ -438,6 +438,12 @@ class ExperimentConfig:
             name += f" α={alpha_text(self.params['alpha'])}"
         return name
 
+    def is_evaluated(self, done: int) -> bool:
+        """Whether a trial evaluates its policy after its ``done``-th iteration: every
+        ``eval_every``-th and the last."""
+        period = self.eval_every or 1  # resolved on creation: never None
+        return done % period == 0 or done == self.budget.iterations
+
     def replace(self, **changes: Any) -> ExperimentConfig:
         """A new configuration with some fields changed (validated again; the iterations of a
         learner that chooses its contexts follow its changed schedule, and ``eval_every`` a changed

@@ -192,16 +192,17 @@ def execute_trial(
 def _run_iterations(folder: Path, state: TrialState, task: Task, every: int) -> None:
     """Iterate ``state`` to the end with checkpoints and heartbeats, then write the results.
 
-    A checkpoint is written after every ``every``-th evaluated iteration (``eval_every``: every
-    iteration by default) and after the last: a checkpoint holds every iteration's metrics, so a
-    trial of thousands of short iterations (SVSL) would otherwise spend its time writing them."""
+    A checkpoint is written after every evaluated iteration (``eval_every``: every iteration by
+    default) that is a multiple of ``every``, and after the last: a checkpoint holds every
+    iteration's metrics, so a trial of thousands of short iterations (SVSL) would otherwise spend
+    its time writing them."""
     total = state.config.iterations
-    period = every * state.config.eval_every
     write_status(folder, "running", iteration=state.iteration, iterations=total)
     beat = time.monotonic()
     while not state.done:
         step(state, task)
-        if state.iteration % period == 0 or state.done:
+        due = state.iteration % every == 0 and state.config.is_evaluated(state.iteration)
+        if due or state.done:
             save_checkpoint(folder, state)
         if time.monotonic() - beat >= HEARTBEAT:
             write_status(folder, "running", iteration=state.iteration, iterations=total)

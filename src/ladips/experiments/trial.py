@@ -338,8 +338,7 @@ def step(state: TrialState, task: Task) -> dict[str, Any]:
     contexts, rewards, metrics = _learn(state, task)
     policy = state.learner.policy
     curriculum = chooses_contexts(state.learner)
-    done = state.iteration + 1
-    evaluated = done % config.eval_every == 0 or done == config.budget.iterations
+    evaluated = config.is_evaluated(state.iteration + 1)
     # NaN rewards: only with nonfinite="drop"; no rollouts: a curriculum learner's step without any
     record: dict[str, Any] = {
         "mean_reward": float(np.nanmean(rewards)) if rewards.size else float("nan")
