@@ -45,6 +45,19 @@ def build_task(config: ExperimentConfig) -> Task:
     return task
 
 
+def _local_experts_task(config: ExperimentConfig, task: Task) -> ProvidesLocalExperts:
+    """``task`` if it has SVSL's start (:class:`~ladips.tasks.protocol.ProvidesLocalExperts`),
+    else a :class:`ConfigError` naming the task and the method."""
+    if not isinstance(task, ProvidesLocalExperts):
+        raise ConfigError(
+            f"task {config.task!r} ({type(task).__qualname__}) has no "
+            f"{INITIAL_POLICIES['local_experts']}(K, rng) and component_start, which the "
+            f"learner {config.algorithm!r} needs for its initial LocalExpertsPolicy "
+            "(ladips.tasks.protocol.ProvidesLocalExperts)"
+        )
+    return task
+
+
 def initial_policy(
     config: ExperimentConfig, task: Task, rng: np.random.Generator
 ) -> GaussianMixturePolicy | LocalExpertsPolicy:
@@ -57,17 +70,9 @@ def initial_policy(
     ConfigError
         If the task lacks the method the learner needs (naming the task and the method).
     """
-    entry = config.learner_entry
     K = config.budget.components
-    if entry.policy == "local_experts":
-        if not isinstance(task, ProvidesLocalExperts):
-            raise ConfigError(
-                f"task {config.task!r} ({type(task).__qualname__}) has no "
-                f"{INITIAL_POLICIES['local_experts']}(K, rng) and component_start, which the "
-                f"learner {config.algorithm!r} needs for its initial LocalExpertsPolicy "
-                "(ladips.tasks.protocol.ProvidesLocalExperts)"
-            )
-        return task.initial_local_experts(K, rng)
+    if config.learner_entry.policy == "local_experts":
+        return _local_experts_task(config, task).initial_local_experts(K, rng)
     return task.initial_policy(K, rng)
 
 
@@ -85,10 +90,8 @@ def build_learner(
     task = build_task(config) if task is None else task
     cls: Any = config.learner_entry.load()
     if config.learner_entry.policy == "local_experts":
-        assert isinstance(task, ProvidesLocalExperts)  # initial_policy checked it
-        learner = cls(
-            policy, **config.params, start=task.component_start, nonfinite=config.nonfinite
-        )
+        start = _local_experts_task(config, task).component_start
+        learner = cls(policy, **config.params, start=start, nonfinite=config.nonfinite)
     else:
         learner = cls(
             policy,
