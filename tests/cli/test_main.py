@@ -166,7 +166,7 @@ def test_reproduce_end_to_end_with_tiny_numbers(tmp_path, capsys):
     assert "ladips reproduce reaching --trials 2" in table
     # one summary row per configuration (2 trials each), then one row per trial
     assert table.count("| LaDiPS α=ln 1 | 2 |") == table.count("| LaDiPS α=ln 9.9 | 2 |") == 1
-    assert table.count("| LaDiPS") == 2 + 2 * 2
+    assert table.count("| LaDiPS") == 2 + 2 * 2 + 2  # and a row each in the budget table
     for stem in ("trajectories", "best_reward", "diversity"):
         assert (out / "figures" / f"{stem}.png").exists()
     assert sorted(p.name for p in out.iterdir()) == [
@@ -361,3 +361,20 @@ def test_reproduce_and_sweep_pass_rollout_workers_and_tensorboard_on(
         spec.write_text(json.dumps({"base": base, "grid": {"xi": [1.0, 2.0]}}))
         assert main(["sweep", str(spec), "--no-plot", *flags]) == 0
         assert seen["kwargs"] == {"rollout_workers": 3, "tensorboard": True}
+
+
+def test_run_obstacle_with_svsl_and_a_tiny_schedule(tmp_path, capsys):
+    """A learner that chooses its contexts from the command line: its schedule from its flags."""
+    out = tmp_path / "svsl"
+    argv = ["run", "obstacle", "--algo", "svsl", "--n-additions", "1"]
+    argv += ["--iterations-per-component", "4", "--weight-iterations", "2", "--eval-every", "3"]
+    argv += ["--trials", "1", "--workers", "1", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    assert "SVSL: 1/1 trials completed" in capsys.readouterr().out
+    config = json.loads((out / "run.json").read_text())["config"]
+    assert (config["iterations"], config["components"], config["eval_every"]) == (10, 1, 3)
+    for stem in ("test_reward", "test_success", "tell_K"):
+        assert (out / "figures" / f"{stem}.png").exists()
+    # its length is its schedule: a different --iterations is refused in one line
+    assert main([*argv[:-2], "--iterations", "5", "--out", str(tmp_path / "x")]) == 2
+    assert "iterations: the trials of svsl last its schedule of 10" in capsys.readouterr().err

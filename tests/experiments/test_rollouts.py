@@ -162,8 +162,6 @@ def test_rewards_equal_serial_for_one_to_three_slices_per_worker(pool, name, opt
             assert parallel.evaluate(*batch).tobytes() == expected
 
 
-OBSTACLE = "ladips.tasks.obstacle:PlanarObstacle"
-
 SHIPPED = [
     (RegisteredTask("quadratic"), 29),
     (RegisteredTask("four-optima"), 29),
@@ -172,7 +170,7 @@ SHIPPED = [
     (RegisteredTask("reaching", _mujoco(PlanarReaching)), 17),
     (RegisteredTask("table-tennis"), 29),
     (RegisteredTask("table-tennis", _mujoco(TableTennis)), 17),
-    (RegisteredTask(OBSTACLE), 29),
+    (RegisteredTask("obstacle"), 29),
 ]
 """Every shipped task (fast and MuJoCo simulators) with a batch size that is no multiple of the
 slice alignment."""
@@ -191,7 +189,7 @@ def _check_shipped(workers: RolloutWorkers, cases) -> None:
 
 
 def test_every_shipped_task_without_mujoco_gives_serial_rewards_with_two_workers(pool):
-    assert {recipe.name for recipe, _ in FAST} == {*TASKS.names(), OBSTACLE}
+    assert {recipe.name for recipe, _ in FAST} == set(TASKS.names())
     _check_shipped(pool, FAST)
 
 

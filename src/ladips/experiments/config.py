@@ -47,7 +47,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from .._validation import suggest
-from ..learners.base import NONFINITE_CHOICES, check_max_samples
+from ..learners.base import NONFINITE_CHOICES, check_max_samples, chooses_contexts
 from .labels import alpha_text
 from .registry import (
     ALGORITHMS,
@@ -76,6 +76,10 @@ _FORMAT = "ladips.ExperimentConfig/1"
 
 _NOT_HASHED = ("trials", "workers", "rollout_workers", "label")
 """Fields that change neither any trial's numbers nor which seed a trial gets."""
+
+_HASHED_UNLESS_DEFAULT = {"eval_every": 1}
+"""Fields added after results existed: hashed only when they differ from the default that
+reproduces the earlier results, so that those results keep their trial hashes."""
 
 
 class ConfigError(ValueError):
@@ -236,10 +240,31 @@ def _check_options(name: str, task: TaskEntry, given: Mapping[str, Any]) -> dict
     return options
 
 
-def _check_budget(config: ExperimentConfig, task: TaskEntry, algo: LearnerEntry) -> dict[str, Any]:
+def _schedule_length(
+    config: ExperimentConfig, algo: LearnerEntry, params: Mapping[str, Any]
+) -> int:
+    """The iterations of a curriculum learner's schedule; a given ``iterations`` must equal it."""
+    cls: Any = algo.load()
+    length = int(cls.schedule_length(cls.Params(**params)))
+    if config.iterations is not None and config.iterations != length:
+        raise ConfigError(
+            f"iterations: the trials of {config.algorithm} last its schedule of {length} "
+            f"iterations (set by its hyper-parameters), got {config.iterations!r}; leave "
+            "iterations unset"
+        )
+    return length
+
+
+def _check_budget(
+    config: ExperimentConfig, task: TaskEntry, algo: LearnerEntry, params: Mapping[str, Any]
+) -> dict[str, Any]:
     """The budget fields of ``config``, unset ones from the task's registration (a flat learner:
-    K = 1); ``max_samples`` by :func:`~ladips.learners.base.check_max_samples`."""
+    K = 1; a learner registered with ``components``: that K); ``max_samples`` by
+    :func:`~ladips.learners.base.check_max_samples`. A curriculum learner
+    (:func:`~ladips.learners.base.chooses_contexts`): ``iterations`` is the length of its
+    schedule, ``max_samples`` 0 (it keeps its own samples)."""
     budget: dict[str, Any] = {}
+    curriculum = chooses_contexts(algo.load())
     for name, default in task.default_budget().items():
         value = getattr(config, name)
         if name == "components" and algo.flat:
@@ -248,6 +273,17 @@ def _check_budget(config: ExperimentConfig, task: TaskEntry, algo: LearnerEntry)
                 raise ConfigError(
                     f"components must be 1 for the flat algorithm {config.algorithm}, got {value!r}"
                 )
+        if name == "components" and algo.components is not None:
+            default = algo.components
+        if name == "iterations" and curriculum:
+            value = _schedule_length(config, algo, params)
+        if name == "max_samples" and curriculum:
+            if value not in (None, 0):
+                raise ConfigError(
+                    f"max_samples must be 0 for {config.algorithm}, which keeps its own samples "
+                    f"(a learner that chooses its contexts), got {value!r}"
+                )
+            default = 0  # whatever the task's budget says for the other learners
         value = default if value is None else value
         if name == "max_samples":
             try:
@@ -280,11 +316,11 @@ class ExperimentConfig:
     Parameters
     ----------
     task : str
-        A name of :data:`TASKS` ("reaching", "quadratic", "four-optima", …), an entry point of group
-        ``ladips.tasks``, or an import path "package.module:Class".
+        A name of :data:`TASKS` ("reaching", "obstacle", "quadratic", "four-optima", …), an entry
+        point of group ``ladips.tasks``, or an import path "package.module:Class".
     algorithm : str
-        A name of :data:`ALGORITHMS` ("ladips", "hireps", "more", "creps"), an entry point of group
-        ``ladips.learners``, or an import path "package.module:Class".
+        A name of :data:`ALGORITHMS` ("ladips", "hireps", "more", "creps", "svsl"), an entry point of
+        group ``ladips.learners``, or an import path "package.module:Class".
     task_options : mapping, optional
         Task constructor options (reaching: ``tracking`` = "dynamics" | "ideal"; an import-path
         task: its constructor's keyword arguments).
@@ -293,11 +329,13 @@ class ExperimentConfig:
         alpha, …; hireps: epsilon, kappa; …). Unset ones take the task's override or the ``Params``
         default; the resolved mapping holds every field.
     components : int, optional
-        K, sub-policies (flat algorithms: 1).
+        K, sub-policies (flat algorithms: 1; SVSL: the components it starts with, default 1).
     iterations : int, optional
-        Updates per trial.
+        Updates per trial. A learner that chooses its contexts (SVSL) runs its schedule: its
+        iterations follow from its hyper-parameters (leave this unset).
     samples : int, optional
-        New rollouts per iteration (the learning budget).
+        New rollouts per iteration (the learning budget). Ignored by a learner that chooses its
+        contexts, whose schedule fixes each iteration's rollouts (recorded as ``rollouts``).
     max_samples : int or "auto", optional
         Sample reuse: samples per update including kept ones; 0 = no reuse, else ≥ ``samples``;
         ``"auto"`` sizes the buffer from the batch and the model
@@ -309,6 +347,11 @@ class ExperimentConfig:
         Entropy of the experiment's :class:`numpy.random.SeedSequence`.
     eval_samples : int
         Evaluation rollouts per sub-policy and iteration (not counted in the learning budget).
+    eval_every : int, optional
+        Evaluate the policy after every this many iterations and after the last (1: every
+        iteration); the evaluation metrics are NaN in the other rows (docs/experiments.md).
+        Default: the learner's registration, 1 but for SVSL, whose 7,000–21,000 short iterations
+        are evaluated every 250.
     nonfinite : {"raise", "drop"}
         What the learner does with NaN or infinite rewards of a task: stop the trial with an error
         naming the samples (default), or drop them (counted in the metric ``tell_dropped``).
@@ -333,6 +376,7 @@ class ExperimentConfig:
     trials: int | None = None
     seed: int = 0
     eval_samples: int = DEFAULT_EVAL_SAMPLES
+    eval_every: int | None = None
     nonfinite: str = "raise"
     workers: int = 0
     rollout_workers: int = 1
@@ -343,9 +387,12 @@ class ExperimentConfig:
         algo = _resolve(ALGORITHMS, self.algorithm, "algorithm")
         options = _check_options(self.task, task, _check_mapping(self.task_options, "task_options"))
         params = _check_params(self.algorithm, algo, task, _check_mapping(self.params, "params"))
-        budget = _check_budget(self, task, algo)
+        budget = _check_budget(self, task, algo, params)
         seed = _check_int(self.seed, "seed", 0)
         eval_samples = _check_int(self.eval_samples, "eval_samples", 1)
+        eval_every = _check_int(
+            algo.eval_every if self.eval_every is None else self.eval_every, "eval_every", 1
+        )
         workers = _check_int(self.workers, "workers", 0)
         rollout_workers = _check_int(self.rollout_workers, "rollout_workers", 1)
         _check_choice(self.nonfinite, "nonfinite", NONFINITE_CHOICES)
@@ -356,6 +403,7 @@ class ExperimentConfig:
             params=MappingProxyType(params),
             seed=seed,
             eval_samples=eval_samples,
+            eval_every=eval_every,
             workers=workers,
             rollout_workers=rollout_workers,
             **budget,
@@ -391,12 +439,22 @@ class ExperimentConfig:
         if self.label:
             return self.label
         name = self.learner_entry.display_name()
-        if self.params.get("alpha") is not None:
+        # α is the gating's entropy bound of the mixture learners (SVSL's α is another weight)
+        curriculum = chooses_contexts(self.learner_entry.load())
+        if self.params.get("alpha") is not None and not curriculum:
             name += f" α={alpha_text(self.params['alpha'])}"
         return name
 
+    def is_evaluated(self, done: int) -> bool:
+        """Whether a trial evaluates its policy after its ``done``-th iteration: every
+        ``eval_every``-th and the last."""
+        period = self.eval_every or 1  # resolved on creation: never None
+        return done % period == 0 or done == self.budget.iterations
+
     def replace(self, **changes: Any) -> ExperimentConfig:
-        """A new configuration with some fields changed (validated again)."""
+        """A new configuration with some fields changed (validated again; the iterations of a
+        learner that chooses its contexts follow its changed schedule, and ``eval_every`` a changed
+        algorithm's default, unless given)."""
         data = self.to_dict()
         data.pop("format")
         unknown = [key for key in changes if key not in data]
@@ -405,6 +463,12 @@ class ExperimentConfig:
                 f"unknown configuration field {unknown[0]!r}{suggest(unknown[0], data)}"
             )
         data.update(changes)
+        if "iterations" not in changes and chooses_contexts(
+            _resolve(ALGORITHMS, data["algorithm"], "algorithm").load()
+        ):
+            data["iterations"] = None  # derived again from the (changed) schedule
+        if "algorithm" in changes and "eval_every" not in changes:
+            data["eval_every"] = None  # the new learner's default
         return ExperimentConfig(**data)
 
     # ------------------------------------------------------------------ serialisation
@@ -449,12 +513,16 @@ class ExperimentConfig:
         """Stable hash of everything a trial's numbers depend on.
 
         ``trials``, ``workers``, ``rollout_workers`` and ``label`` are left out: they change neither
-        any trial's results nor which seed a trial gets, so a run may be extended with more trials or resumed on another
-        machine.
+        any trial's results nor which seed a trial gets, so a run may be extended with more trials
+        or resumed on another machine. ``eval_every`` counts only when it is not 1, the behaviour of
+        the results written before it existed (their hashes stay valid).
         """
         data = self.to_dict()
         for name in _NOT_HASHED:
             data.pop(name)
+        for name, default in _HASHED_UNLESS_DEFAULT.items():
+            if data[name] == default:
+                data.pop(name)
         text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
@@ -492,6 +560,7 @@ def config_changes(old: Mapping[str, Any] | ExperimentConfig, new: ExperimentCon
     'params.xi: 1 -> 2, samples: 50 -> 60'
     """
     before = _flatten(old.to_dict() if isinstance(old, ExperimentConfig) else old)
+    before = {**_HASHED_UNLESS_DEFAULT, **before}  # a field added later: its earlier behaviour
     after = _flatten(new.to_dict())
     changed = [
         f"{key}: {_show(before.get(key))} -> {_show(after.get(key))}"

@@ -225,7 +225,12 @@ def _run_iterations(
     folder: Path, state: TrialState, task: Task, every: int, writer: MetricsWriter | None = None
 ) -> None:
     """Iterate ``state`` to the end with checkpoints and heartbeats (and the iterations' metrics
-    to ``writer``), then write the results."""
+    to ``writer``), then write the results.
+
+    A checkpoint is written after every evaluated iteration (``eval_every``: every iteration by
+    default) that is a multiple of ``every``, and after the last: a checkpoint holds every
+    iteration's metrics, so a trial of thousands of short iterations (SVSL) would otherwise spend
+    its time writing them."""
     total = state.config.iterations
     write_status(folder, "running", iteration=state.iteration, iterations=total)
     beat = time.monotonic()
@@ -235,7 +240,8 @@ def _run_iterations(
         record = step(state, task) if writer is None else step(state, task, timing)
         if writer is not None:  # before the checkpoint: a resumed writer overwrites, never skips
             writer.write(state.iteration - 1, record, timing)
-        if state.iteration % every == 0 or state.done:
+        due = state.iteration % every == 0 and state.config.is_evaluated(state.iteration)
+        if due or state.done:
             save_checkpoint(folder, state)
         if time.monotonic() - beat >= HEARTBEAT:
             write_status(folder, "running", iteration=state.iteration, iterations=total)
