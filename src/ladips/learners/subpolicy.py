@@ -266,10 +266,13 @@ class SubpolicyProblem:
         tau = np.exp((2.0 * self.beta - logdet_F - d * (_LOG_2PI + 1.0)) / d)
         return max(float(tau) - eta, 0.0)
 
-    def reduced_slope(self, eta: float) -> tuple[float, float, float]:
+    def reduced_slope(
+        self, eta: float, factor: tuple[np.ndarray, float] | None = None
+    ) -> tuple[float, float, float]:
         """The reduced dual g̃(η) = min_ω g(η, ω): its slope ξ − KL at (η, ω*(η)), its curvature, and
-        ω*(η). The slope increases with η (g̃ is convex); +inf where Λ is not positive definite."""
-        fac = self.factor(eta)
+        ω*(η). The slope increases with η (g̃ is convex); +inf where Λ is not positive definite.
+        ``factor``: :meth:`factor` at η, if the caller has it."""
+        fac = self.factor(eta) if factor is None else factor
         if fac is None:
             return np.inf, np.nan, 0.0
         omega = self.omega_star(fac[1], eta)
@@ -395,10 +398,21 @@ def solve_subpolicy(
     Returns ((A′, Σ′), (η, ω), tries), or None if no start passes the bounds check.
     """
     eta_lo = pb.eta_min()
+    last: list[Any] = [None, None]  # the last η evaluated and its factor: the root is usually that η
+
+    def factor(e: float) -> tuple[np.ndarray, float] | None:
+        if last[0] != e:
+            last[:] = e, pb.factor(e)
+        return last[1]
+
     eta = increasing_root(
-        lambda e: pb.reduced_slope(e)[:2], warm[0], eta_lo, ETA_MAX, root_tolerance(pb.xi)
+        lambda e: pb.reduced_slope(e, factor(e))[:2],
+        warm[0],
+        eta_lo,
+        ETA_MAX,
+        root_tolerance(pb.xi),
     )
-    fac = pb.factor(eta)
+    fac = factor(eta)
     params = np.array([eta, pb.omega_star(fac[1], eta) if fac is not None else np.nan])
     tries, solution = 1, _checked(pb, params, tol, fac)
     if solution is None:  # then the full two-variable dual from the starting points
