@@ -27,6 +27,7 @@ parameters.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -197,6 +198,14 @@ def fit_quadratic_model(
     return QuadraticModel(Q=Q, linear=linear, const=const)
 
 
+@functools.lru_cache(maxsize=16)
+def _identity(d: int) -> np.ndarray:
+    """The identity (d, d), read-only (cached: the root finder solves with it at every step)."""
+    eye = np.eye(d)
+    eye.setflags(write=False)
+    return eye
+
+
 @dataclass(frozen=True)
 class SubpolicyProblem:
     """The data of one component's dual: old component, reward model, context moments, bounds.
@@ -217,7 +226,7 @@ class SubpolicyProblem:
 
     @property
     def _eye(self) -> np.ndarray:
-        return np.eye(self.A.shape[0])
+        return _identity(self.A.shape[0])
 
     @classmethod
     def build(
@@ -276,7 +285,7 @@ class SubpolicyProblem:
         if fac is None:
             return np.inf, np.nan, 0.0
         omega = self.omega_star(fac[1], eta)
-        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac)
+        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac, value=False)
         curvature = H[0, 0] - H[0, 1] ** 2 / H[1, 1] if omega > 0 else H[0, 0]
         return float(grad[0]), float(curvature), omega
 
@@ -293,9 +302,13 @@ class SubpolicyProblem:
 
 
 def _dual_terms(
-    params: np.ndarray, pb: SubpolicyProblem, factor: tuple[np.ndarray, float] | None
+    params: np.ndarray,
+    pb: SubpolicyProblem,
+    factor: tuple[np.ndarray, float] | None,
+    value: bool = True,
 ) -> tuple[float, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray, float, float]] | None:
-    """g, ∇g and the terms (F, PF, PD, τ, tr PF) the Hessian needs; None where Λ is not PD."""
+    """g (NaN unless ``value``), ∇g and the terms (F, PF, PD, τ, tr PF) the Hessian needs; None
+    where Λ is not PD."""
     eta, omega = float(params[0]), float(params[1])
     fac = pb.factor(eta) if factor is None else factor
     if fac is None:
@@ -305,13 +318,15 @@ def _dual_terms(
     FG = F @ pb.G
     tau = eta + omega
     logdet_new = d * np.log(tau) + logdet_F
-    g = (
-        eta * pb.xi
-        - omega * pb.beta
-        + 0.5 * np.sum((pb.G.T @ FG) * pb.C)
-        - 0.5 * eta * (d * _LOG_2PI + pb.logdet_cov)
-        + 0.5 * tau * (d * _LOG_2PI + logdet_new)
-    )
+    g = np.nan
+    if value:
+        g = (
+            eta * pb.xi
+            - omega * pb.beta
+            + 0.5 * np.sum((pb.G.T @ FG) * pb.C)
+            - 0.5 * eta * (d * _LOG_2PI + pb.logdet_cov)
+            + 0.5 * tau * (d * _LOG_2PI + logdet_new)
+        )
     PF = pb.P @ F
     PD = pb.P @ FG
     tr_pf = float(np.trace(PF))
@@ -338,10 +353,15 @@ def subpolicy_dual(
 
 
 def subpolicy_dual_hessian(
-    params: np.ndarray, problem: SubpolicyProblem, factor: tuple[np.ndarray, float] | None = None
+    params: np.ndarray,
+    problem: SubpolicyProblem,
+    factor: tuple[np.ndarray, float] | None = None,
+    *,
+    value: bool = True,
 ) -> tuple[float, np.ndarray, np.ndarray]:
-    """:func:`subpolicy_dual` and its Hessian, shape (2, 2) (docs/algorithms.md §2.5)."""
-    terms = _dual_terms(params, problem, factor)
+    """:func:`subpolicy_dual` and its Hessian, shape (2, 2) (docs/algorithms.md §2.5); the dual's
+    value is NaN unless ``value`` (the root finder needs only the derivatives)."""
+    terms = _dual_terms(params, problem, factor, value)
     if terms is None:
         return np.inf, np.zeros(2), np.eye(2)
     g, grad, (F, PF, PD, tau, tr_pf) = terms
