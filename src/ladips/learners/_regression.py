@@ -64,9 +64,9 @@ def ridge_solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
     fit only the lower triangle is read); ``rhs`` (..., F) = Φᵀ diag(w) y.
     """
     F = gram.shape[-1]
-    pen = np.full(F, ridge)
-    pen[0] = 0.0
-    reg = gram + np.diag(pen)
+    reg = gram.copy()
+    diagonal = np.arange(1, F)
+    reg[..., diagonal, diagonal] += ridge  # not the intercept
     if reg.ndim == 2:  # the lower triangle is enough (weighted_gram fills nothing else)
         chol, info = dpotrf(reg, lower=1, clean=0)
         if info == 0:
