@@ -121,6 +121,23 @@ def increasing_root(
     return math.exp(a)
 
 
+def _remember_last(
+    fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
+) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
+    """``fun`` with its last point and value kept: called again at the same point, it returns the
+    kept value (copies, so that the caller may change them) instead of evaluating again."""
+    memo: list = [None, None]
+
+    def remembered(x: np.ndarray) -> tuple[float, np.ndarray]:
+        key = np.asarray(x, dtype=float).tobytes()
+        if memo[0] != key:
+            memo[:] = key, fun(x)
+        value, grad = memo[1]
+        return value, np.array(grad, copy=True)
+
+    return remembered
+
+
 def minimise_dual(
     fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
     starts: Sequence[np.ndarray | tuple[float, ...]],
@@ -148,6 +165,7 @@ def minimise_dual(
         Whether ``x`` was accepted.
     """
     lower, upper = _limits(bounds)
+    fun = _remember_last(fun)  # L-BFGS-B starts by evaluating the start the check just evaluated
     last = None
     for tries, x0 in enumerate(starts, 1):
         x0 = np.clip(np.asarray(x0, dtype=float), lower, upper)
