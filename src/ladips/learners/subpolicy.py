@@ -198,6 +198,11 @@ def fit_quadratic_model(
     return QuadraticModel(Q=Q, linear=linear, const=const)
 
 
+_LAST_FACTOR: list[tuple[Any, float, Any]] = [(None, np.nan, None)]
+"""(problem, η, factor) of the last :meth:`SubpolicyProblem.factor` (one entry, replaced at once:
+a hit needs the same problem object, so a problem built from another's fields never sees its F)."""
+
+
 @functools.lru_cache(maxsize=16)
 def _identity(d: int) -> np.ndarray:
     """The identity (d, d), read-only (cached: the root finder solves with it at every step)."""
@@ -261,12 +266,21 @@ class SubpolicyProblem:
         return max(1e-8, 2.0 * mu * (1.0 + 1e-6) + 1e-10) if mu > 0 else 1e-8
 
     def factor(self, eta: float) -> tuple[np.ndarray, float] | None:
-        """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite."""
+        """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite.
+
+        The last result is kept (for this problem object and this η): the root finder's last step
+        and the bounds check at the root ask for the same factor. F is shared: do not modify it.
+        """
+        last = _LAST_FACTOR[0]
+        if last[0] is self and last[1] == eta:
+            return last[2]
         chol, info = dpotrf(eta * self.P - 2.0 * self.Qtt, lower=1, clean=0)
-        if info != 0:
-            return None
-        F = dpotrs(chol, self._eye, lower=1)[0]
-        return 0.5 * (F + F.T), float(-2.0 * np.log(np.diag(chol)).sum())
+        fac = None
+        if info == 0:
+            F = dpotrs(chol, self._eye, lower=1)[0]
+            fac = 0.5 * (F + F.T), float(-2.0 * np.log(np.diag(chol)).sum())
+        _LAST_FACTOR[0] = (self, eta, fac)
+        return fac
 
     def omega_star(self, logdet_F: float, eta: float) -> float:
         """The ω that minimises the dual for this η: H(π_j) = ½ log|2πe (η+ω) F| = β in closed form,
@@ -275,13 +289,10 @@ class SubpolicyProblem:
         tau = np.exp((2.0 * self.beta - logdet_F - d * (_LOG_2PI + 1.0)) / d)
         return max(float(tau) - eta, 0.0)
 
-    def reduced_slope(
-        self, eta: float, factor: tuple[np.ndarray, float] | None = None
-    ) -> tuple[float, float, float]:
+    def reduced_slope(self, eta: float) -> tuple[float, float, float]:
         """The reduced dual g̃(η) = min_ω g(η, ω): its slope ξ − KL at (η, ω*(η)), its curvature, and
-        ω*(η). The slope increases with η (g̃ is convex); +inf where Λ is not positive definite.
-        ``factor``: :meth:`factor` at η, if the caller has it."""
-        fac = self.factor(eta) if factor is None else factor
+        ω*(η). The slope increases with η (g̃ is convex); +inf where Λ is not positive definite."""
+        fac = self.factor(eta)
         if fac is None:
             return np.inf, np.nan, 0.0
         omega = self.omega_star(fac[1], eta)
@@ -418,21 +429,10 @@ def solve_subpolicy(
     Returns ((A′, Σ′), (η, ω), tries), or None if no start passes the bounds check.
     """
     eta_lo = pb.eta_min()
-    last: list[Any] = [None, None]  # the last η evaluated and its factor: the root is usually that η
-
-    def factor(e: float) -> tuple[np.ndarray, float] | None:
-        if last[0] != e:
-            last[:] = e, pb.factor(e)
-        return last[1]
-
     eta = increasing_root(
-        lambda e: pb.reduced_slope(e, factor(e))[:2],
-        warm[0],
-        eta_lo,
-        ETA_MAX,
-        root_tolerance(pb.xi),
+        lambda e: pb.reduced_slope(e)[:2], warm[0], eta_lo, ETA_MAX, root_tolerance(pb.xi)
     )
-    fac = factor(eta)
+    fac = pb.factor(eta)  # usually the root finder's last η: the factor kept by factor()
     params = np.array([eta, pb.omega_star(fac[1], eta) if fac is not None else np.nan])
     tries, solution = 1, _checked(pb, params, tol, fac)
     if solution is None:  # then the full two-variable dual from the starting points
