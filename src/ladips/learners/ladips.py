@@ -101,7 +101,7 @@ class LaDiPS(Learner):
     def update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
         old, p = self.policy, self.params
         log_gating = old.gating_log_probs(batch.contexts)  # q(j|x_i), used by both layers
-        A, cov, sub = update_subpolicies(
+        mid, sub = update_subpolicies(
             old,
             batch,
             log_gating,
@@ -113,7 +113,6 @@ class LaDiPS(Learner):
             min_ess=self.min_ess,
             power=p.responsibility_power,
         )
-        mid = old.replace(A=A, cov=cov)
         rho, gating, infeasible = update_gating(
             old,
             mid,

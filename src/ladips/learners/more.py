@@ -70,7 +70,7 @@ class ContextualMORE(Learner):
     def update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
         old, p = self.policy, self.params
         log_gating = old.gating_log_probs(batch.contexts)  # log q(j|x) = 0 for K = 1
-        A, cov, sub = update_subpolicies(
+        new, sub = update_subpolicies(
             old,
             batch,
             log_gating,
@@ -81,6 +81,5 @@ class ContextualMORE(Learner):
             tol=p.tol,
             min_ess=self.min_ess,
         )
-        new = old.replace(A=A, cov=cov)
         gating = unchanged_gating(1)
         return new, step_metrics(old, new, batch, log_gating, sub, gating)

@@ -37,7 +37,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 from .._math import effective_sample_size, logsumexp, normalised_exp
 from ..policy import GaussianMixturePolicy, linear_features
 from ..policy.features import triu_pairs, weighted_quadratic_features
-from ..policy.mixture import expected_gaussian_kl, gaussian_log_density
+from ..policy.mixture import cholesky_inverse, expected_gaussian_kl, gaussian_log_density
 from ._dual import DUAL_STARTS, ETA_MAX, increasing_root, minimise_dual, root_tolerance
 from ._regression import ridge_solve, weighted_gram, weighted_moments
 from .base import Batch, core_metrics
@@ -393,6 +393,8 @@ def subpolicy_dual_hessian(
 
 Solution = tuple[tuple[np.ndarray, np.ndarray], tuple[float, float], int]
 """((A′, Σ′), (η, ω), tries) of a solved sub-policy dual."""
+_FactoredSolution = tuple[tuple[np.ndarray, np.ndarray, np.ndarray], tuple[float, float], int]
+"""((A′, Σ′, L′), (η, ω), tries), L′ the lower Cholesky factor of Σ′ (``np.linalg.cholesky``)."""
 
 
 def _checked(
@@ -400,9 +402,9 @@ def _checked(
     params: np.ndarray,
     tol: float,
     factor: tuple[np.ndarray, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """(A′, Σ′) at ``params`` = (η, ω) if they are finite and meet both bounds (to ``tol``), else
-    None (docs/algorithms.md §8.1)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(A′, Σ′, L′) at ``params`` = (η, ω) if they are finite and meet both bounds (to ``tol``),
+    else None (docs/algorithms.md §8.1); L′ is the Cholesky factor of Σ′ the check computed."""
     d = pb.A.shape[0]
     finite = bool(np.all(np.isfinite(params)))
     new = pb.solve(params[0], params[1], factor) if finite else None
@@ -417,7 +419,7 @@ def _checked(
     kl = expected_gaussian_kl(A_new, cov_new, logdet, pb.A, pb.P, pb.logdet_cov, pb.C)
     entropy = 0.5 * (logdet + d * (_LOG_2PI + 1.0))
     ok = kl <= pb.xi * (1 + tol) and entropy >= pb.beta - tol
-    return (A_new, cov_new) if ok else None
+    return (A_new, cov_new, chol) if ok else None
 
 
 def solve_subpolicy(
@@ -428,6 +430,17 @@ def solve_subpolicy(
 
     Returns ((A′, Σ′), (η, ω), tries), or None if no start passes the bounds check.
     """
+    solution = _solve_factored(pb, warm, tol)
+    if solution is None:
+        return None
+    (A_new, cov_new, _), params, tries = solution
+    return (A_new, cov_new), params, tries
+
+
+def _solve_factored(
+    pb: SubpolicyProblem, warm: tuple[float, float] | np.ndarray, tol: float
+) -> _FactoredSolution | None:
+    """:func:`solve_subpolicy` with Σ′'s Cholesky factor L′ in the solution, as the check had it."""
     eta_lo = pb.eta_min()
     eta = increasing_root(
         lambda e: pb.reduced_slope(e)[:2], warm[0], eta_lo, ETA_MAX, root_tolerance(pb.xi)
@@ -475,7 +488,7 @@ def update_subpolicies(
     tol: float,
     min_ess: float,
     power: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+) -> tuple[GaussianMixturePolicy, dict[str, np.ndarray]]:
     """Contextual MORE on each component in sequence (docs/algorithms.md §2).
 
     ``old`` is the policy q that drew ``batch``, ``log_gating`` (n, K) = log q(j|x_i);
@@ -485,8 +498,9 @@ def update_subpolicies(
 
     Returns
     -------
-    A, cov : arrays, shapes (K, dθ, dx + 1) and (K, dθ, dθ)
-        The new sub-policies.
+    mid : GaussianMixturePolicy
+        ``old`` with the new sub-policies (and the old gating); Σ′'s factors are those of the bounds
+        check (the same as a fresh factorisation: ``np.linalg.cholesky``).
     info : dict of arrays, shape (K,)
         ``eta``, ``omega``, ``tries`` (0 where not updated), ``ess``, ``starved``, ``failed``.
     """
@@ -498,7 +512,8 @@ def update_subpolicies(
     log_joint, mask = _log_joint(old, batch, log_gating)
     focus = reward_focus(r)
     reference = (z.std(axis=0), float(r.std()))
-    A, cov, chol = old.A.copy(), old.cov.copy(), old.cholesky
+    A, cov, chol = old.A.copy(), old.cov.copy(), old.cholesky.copy()
+    chol_inv = old.inverse_cholesky.copy()
     info = {k: np.zeros(K) for k in ("eta", "omega", "ess", "tries")} | {
         k: np.zeros(K, dtype=bool) for k in ("failed", "starved")
     }
@@ -512,17 +527,19 @@ def update_subpolicies(
         model = fit_quadratic_model(z, r, w, ridge, reference)
         C = (psi * q_context[:, j, None]).T @ psi
         problem = SubpolicyProblem.build(A[j], chol[j], model, C, xi, entropy_old[j] - h)
-        solution = solve_subpolicy(problem, warm_start[j], tol)
+        solution = _solve_factored(problem, warm_start[j], tol)
         if solution is None:
             info["failed"][j] = True
             continue
-        (A[j], cov[j]), (eta, omega), tries = solution
+        (A[j], cov[j], chol[j]), (eta, omega), tries = solution
         info["eta"][j], info["omega"][j], info["tries"][j] = eta, omega, tries
         warm_start[j] = eta, omega
-        log_joint[:, j] = log_gating[:, j] + gaussian_log_density(theta, psi, A[j], cov[j])
+        chol_inv[j] = cholesky_inverse(chol[j])
+        log_density = gaussian_log_density(theta, psi, A[j], cov[j], (chol[j], chol_inv[j]))
+        log_joint[:, j] = log_gating[:, j] + log_density
         if mask is not None:
             log_joint[~mask[:, j], j] = -np.inf
-    return A, cov, info
+    return old.replace(A=A, cov=cov, factors=(chol, chol_inv)), info
 
 
 def step_metrics(

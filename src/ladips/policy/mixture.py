@@ -41,6 +41,7 @@ from .features import linear_features, n_quadratic_features, quadratic_features
 __all__ = [
     "ACTIVE_THRESHOLD",
     "GaussianMixturePolicy",
+    "cholesky_inverse",
     "expected_gaussian_kl",
     "gaussian_log_density",
 ]
@@ -100,8 +101,17 @@ def _log_density(
     return -0.5 * (maha + logdet + thetas.shape[1] * _LOG_2PI)
 
 
+def cholesky_inverse(chol: np.ndarray) -> np.ndarray:
+    """L⁻¹ of a lower triangular Cholesky factor L, shape (d, d)."""
+    return solve_triangular(chol, np.eye(chol.shape[0]), lower=True)
+
+
 def gaussian_log_density(
-    thetas: np.ndarray, psi: np.ndarray, A: np.ndarray, cov: np.ndarray
+    thetas: np.ndarray,
+    psi: np.ndarray,
+    A: np.ndarray,
+    cov: np.ndarray,
+    factors: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """log N(θ_i | A ψ_i, Σ) of one linear-Gaussian component.
 
@@ -113,13 +123,18 @@ def gaussian_log_density(
     A : array, shape (d, p)
     cov : array, shape (d, d)
         Positive definite.
+    factors : (array (d, d), array (d, d)), optional
+        Σ's lower Cholesky factor L and L⁻¹ (:func:`cholesky_inverse`), if the caller has them.
 
     Returns
     -------
     log_density : array, shape (n,)
     """
-    chol = np.linalg.cholesky(cov)
-    chol_inv = solve_triangular(chol, np.eye(cov.shape[0]), lower=True)
+    if factors is None:
+        chol = np.linalg.cholesky(cov)
+        chol_inv = cholesky_inverse(chol)
+    else:
+        chol, chol_inv = factors
     logdet = 2.0 * np.log(np.diag(chol)).sum()
     return _log_density(thetas, psi, A[None], chol_inv[None], np.array([logdet]))[:, 0]
 
@@ -208,8 +223,7 @@ class GaussianMixturePolicy:
         diag = np.diagonal(chol, axis1=1, axis2=2)
         if not np.all(diag > 0):  # pragma: no cover - cholesky guarantees it on finite input
             raise ValueError("cov is not positive definite")
-        eye = np.eye(d)
-        chol_inv = np.stack([solve_triangular(c, eye, lower=True) for c in chol])
+        chol_inv = np.stack([cholesky_inverse(c) for c in chol])
         self._A = _readonly(A)
         self._cov = _readonly(cov)
         self._rho = _readonly(rho)
@@ -276,12 +290,26 @@ class GaussianMixturePolicy:
         A: np.ndarray | None = None,
         cov: np.ndarray | None = None,
         rho: np.ndarray | None = None,
+        *,
+        factors: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> GaussianMixturePolicy:
         """New policy with some arrays replaced (this one is unchanged).
 
         Replacing only ``A`` and/or ``rho`` keeps the covariances' factorisation (checked and
         factorised once, when the covariances were set), so a gating update costs no Cholesky.
+        ``factors`` = (L, L⁻¹), shapes (K, dθ, dθ): the lower Cholesky factors of the new ``cov``
+        (symmetric) and their inverses, as :meth:`__init__` computes them
+        (``np.linalg.cholesky``, :func:`cholesky_inverse`), if the caller has them (trusted, not
+        checked again).
         """
+        if cov is not None and factors is not None:
+            new = self.replace(A=A, rho=rho)
+            K, d, _ = self._A.shape
+            cov = check_array(cov, "cov", (K, d, d))
+            chol, chol_inv = factors
+            new._cov, new._chol, new._chol_inv = map(_readonly, (cov, chol, chol_inv))
+            new._logdet = _readonly(2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1))
+            return new
         if cov is not None:
             return GaussianMixturePolicy(
                 A=self._A if A is None else A,
@@ -329,6 +357,11 @@ class GaussianMixturePolicy:
     def cholesky(self) -> np.ndarray:
         """Lower Cholesky factors of ``cov``, shape (K, dθ, dθ) (read-only)."""
         return self._chol
+
+    @property
+    def inverse_cholesky(self) -> np.ndarray:
+        """L_j⁻¹ of the Cholesky factors, shape (K, dθ, dθ) (read-only)."""
+        return self._chol_inv
 
     @property
     def precision(self) -> np.ndarray:
