@@ -223,6 +223,7 @@ def update_gating(
     mid: GaussianMixturePolicy,
     batch: Batch,
     log_q: np.ndarray,
+    log_density: np.ndarray,
     warm_start: np.ndarray,
     *,
     epsilon: float,
@@ -234,7 +235,9 @@ def update_gating(
     """The gating update with the updated sub-policies (docs/algorithms.md §3).
 
     ``old`` is the policy q that drew ``batch``, ``mid`` the same with the updated sub-policies,
-    ``log_q`` (n, K) = log q(j|x_i); ``warm_start`` (2,) the last accepted (η, ω) (NaN before the
+    ``log_q`` (n, K) = log q(j|x_i), ``log_density`` (n, K) = log π_j(θ_i|x_i) of the updated
+    sub-policies, −inf outside sample i's group (as
+    :func:`~ladips.learners.subpolicy.update_subpolicies` returns it); ``warm_start`` (2,) the last accepted (η, ω) (NaN before the
     first), updated in place. The bounds: mean KL ≤ ε and mean entropy ≥ α ∈ [0, ln K], checked to
     ``tol``; ``ridge`` and ``min_ess`` as in :func:`fit_gating_models`.
 
@@ -253,10 +256,6 @@ def update_gating(
     if K == 1:
         return old.rho, info, False
     x = batch.contexts
-    log_density = mid.component_log_probs(x, batch.thetas)
-    mask = old.group_mask(batch.components, batch.n)
-    if mask is not None:
-        log_density = np.where(mask, log_density, -np.inf)
     rho_bar, info["gating_ess"], info["gating_starved"] = fit_gating_models(
         x, batch.rewards, log_density, batch.importance, ridge, min_ess
     )

@@ -101,7 +101,7 @@ class LaDiPS(Learner):
     def update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
         old, p = self.policy, self.params
         log_gating = old.gating_log_probs(batch.contexts)  # q(j|x_i), used by both layers
-        mid, sub = update_subpolicies(
+        mid, log_density, sub = update_subpolicies(
             old,
             batch,
             log_gating,
@@ -118,6 +118,7 @@ class LaDiPS(Learner):
             mid,
             batch,
             log_gating,
+            log_density,
             self._gating_warm_start,
             epsilon=p.epsilon,
             alpha=min(p.alpha, float(np.log(old.n_components))),

@@ -70,7 +70,7 @@ class ContextualMORE(Learner):
     def update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
         old, p = self.policy, self.params
         log_gating = old.gating_log_probs(batch.contexts)  # log q(j|x) = 0 for K = 1
-        new, sub = update_subpolicies(
+        new, _, sub = update_subpolicies(
             old,
             batch,
             log_gating,

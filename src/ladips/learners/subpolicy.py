@@ -467,13 +467,18 @@ def _solve_factored(
 
 def _log_joint(
     old: GaussianMixturePolicy, batch: Batch, log_gating: np.ndarray
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """log q(j|x_i) + log q(θ_i|x_i, j), −inf outside sample i's group, and the group mask."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """log q(j|x_i) + log q(θ_i|x_i, j) and log q(θ_i|x_i, j), both −inf outside sample i's group,
+    and the group mask."""
     mask = old.group_mask(batch.components, batch.n)
-    log_joint = log_gating + old.component_log_probs(batch.contexts, batch.thetas)
+    log_density = old.component_log_probs(batch.contexts, batch.thetas)
+    log_joint = log_gating + log_density
     if mask is not None:  # only the sample's group (docs/algorithms.md §1.2)
         log_joint = np.where(mask, log_joint, -np.inf)
-    return log_joint, mask
+        log_density = np.where(mask, log_density, -np.inf)
+    # a copy in the memory layout of component_log_probs (a transposed view): the gating's column
+    # reductions over it round as they did over mid.component_log_probs (a C copy changed them)
+    return log_joint, log_density.copy(order="K"), mask
 
 
 def update_subpolicies(
@@ -488,7 +493,7 @@ def update_subpolicies(
     tol: float,
     min_ess: float,
     power: float = 1.0,
-) -> tuple[GaussianMixturePolicy, dict[str, np.ndarray]]:
+) -> tuple[GaussianMixturePolicy, np.ndarray, dict[str, np.ndarray]]:
     """Contextual MORE on each component in sequence (docs/algorithms.md §2).
 
     ``old`` is the policy q that drew ``batch``, ``log_gating`` (n, K) = log q(j|x_i);
@@ -501,6 +506,9 @@ def update_subpolicies(
     mid : GaussianMixturePolicy
         ``old`` with the new sub-policies (and the old gating); Σ′'s factors are those of the bounds
         check (the same as a fresh factorisation: ``np.linalg.cholesky``).
+    log_density : array, shape (n, K)
+        log π_j(θ_i|x_i) of ``mid``'s sub-policies, −inf outside sample i's group (the gating step's
+        input: equal to ``mid.component_log_probs`` masked).
     info : dict of arrays, shape (K,)
         ``eta``, ``omega``, ``tries`` (0 where not updated), ``ess``, ``starved``, ``failed``.
     """
@@ -509,7 +517,7 @@ def update_subpolicies(
     z = np.concatenate([theta, x], axis=1)
     psi = linear_features(x)
     q_context = context_weights(log_gating)
-    log_joint, mask = _log_joint(old, batch, log_gating)
+    log_joint, log_density, mask = _log_joint(old, batch, log_gating)
     focus = reward_focus(r)
     reference = (z.std(axis=0), float(r.std()))
     A, cov, chol = old.A.copy(), old.cov.copy(), old.cholesky.copy()
@@ -535,11 +543,21 @@ def update_subpolicies(
         info["eta"][j], info["omega"][j], info["tries"][j] = eta, omega, tries
         warm_start[j] = eta, omega
         chol_inv[j] = cholesky_inverse(chol[j])
-        log_density = gaussian_log_density(theta, psi, A[j], cov[j], (chol[j], chol_inv[j]))
-        log_joint[:, j] = log_gating[:, j] + log_density
+        log_density[:, j] = gaussian_log_density(theta, psi, A[j], cov[j], (chol[j], chol_inv[j]))
+        log_joint[:, j] = log_gating[:, j] + log_density[:, j]
         if mask is not None:
             log_joint[~mask[:, j], j] = -np.inf
-    return old.replace(A=A, cov=cov, factors=(chol, chol_inv)), info
+            log_density[~mask[:, j], j] = -np.inf
+    mid = old.replace(A=A, cov=cov, factors=(chol, chol_inv))
+    # a component left as it was keeps old's column, unless mid's log|Σ_j| (summed over a C copy
+    # of the factor) rounds differently from old's (a policy built from non-C arrays, e.g. a
+    # task's initial policy): then mid's own density, as mid.component_log_probs would give it
+    stale = np.flatnonzero((info["tries"] == 0) & (mid.logdet_cov != old.logdet_cov))
+    if stale.size:
+        log_density[:, stale] = mid._component_log_probs(x, theta, stale)
+        if mask is not None:
+            log_density[:, stale] = np.where(mask[:, stale], log_density[:, stale], -np.inf)
+    return mid, log_density, info
 
 
 def step_metrics(
