@@ -23,6 +23,7 @@ import numpy as np
 
 from .._math import effective_sample_size, log_softmax, logsumexp, normalised_exp
 from ..policy import GaussianMixturePolicy, quadratic_features
+from ..policy.mixture import gating_kl_and_entropy
 from ._dual import DUAL_STARTS, ETA_MAX, minimise_dual
 from ._regression import ridge_solve, standardise_columns, unstandardise
 from .base import Batch
@@ -153,10 +154,16 @@ def max_entropy_scale(log_q: np.ndarray, epsilon: float) -> float:
     return hi
 
 
+def _kl_and_entropy(phi: np.ndarray, rho: np.ndarray, log_q: np.ndarray) -> tuple[float, float]:
+    """mean_i KL(π(·|x_i)‖q(·|x_i)) and mean_i H(π(·|x_i)) of the gating π with parameters ``rho``
+    (K, dφ), from φ(x_i) (n, dφ) and ``log_q`` (n, K) = log q(j|x_i) (no candidate policy built,
+    the old gating not evaluated again)."""
+    return gating_kl_and_entropy(log_softmax(phi @ rho.T, axis=1), log_q)
+
+
 def _max_entropy_gating(
-    old: GaussianMixturePolicy,
-    mid: GaussianMixturePolicy,
-    x: np.ndarray,
+    rho_old: np.ndarray,
+    phi: np.ndarray,
     log_q: np.ndarray,
     epsilon: float,
     alpha: float,
@@ -164,9 +171,8 @@ def _max_entropy_gating(
 ) -> np.ndarray | None:
     """The highest-entropy gating inside the KL ball if the entropy bound α is out of its reach
     (the gating problem is infeasible), else None."""
-    rho = max_entropy_scale(log_q, epsilon) * old.rho
-    cand = mid.replace(rho=rho)
-    kl, entropy = cand.gating_kl(old, x), cand.gating_entropy(x)
+    rho = max_entropy_scale(log_q, epsilon) * rho_old
+    kl, entropy = _kl_and_entropy(phi, rho, log_q)
     return rho if kl <= epsilon * (1 + tol) and entropy < alpha - tol else None
 
 
@@ -177,9 +183,8 @@ def new_rho(rho: np.ndarray, rho_bar: np.ndarray, params: np.ndarray) -> np.ndar
 
 
 def _solve_gating(
-    old: GaussianMixturePolicy,
-    mid: GaussianMixturePolicy,
-    x: np.ndarray,
+    rho_old: np.ndarray,
+    phi: np.ndarray,
     log_q: np.ndarray,
     rho_bar: np.ndarray,
     warm_start: np.ndarray,
@@ -187,16 +192,16 @@ def _solve_gating(
     alpha: float,
     tol: float,
 ) -> np.ndarray | None:
-    """The accepted (η, ω) of the gating dual, or None (docs/algorithms.md §3.2)."""
-    R = quadratic_features(x) @ rho_bar.T
+    """The accepted (η, ω) of the gating dual, or None (docs/algorithms.md §3.2); ``phi`` (n, dφ)
+    = φ(x_i)."""
+    R = phi @ rho_bar.T
     bounds = [(1e-8, ETA_MAX), (0.0, 0.0 if alpha == 0.0 else ETA_MAX)]
 
     def accept(params: np.ndarray, tight: bool = False) -> bool:
-        rho = new_rho(old.rho, rho_bar, params)
+        rho = new_rho(rho_old, rho_bar, params)
         if not np.all(np.isfinite(rho)):
             return False
-        cand = mid.replace(rho=rho)
-        kl, entropy = cand.gating_kl(old, x), cand.gating_entropy(x)
+        kl, entropy = _kl_and_entropy(phi, rho, log_q)
         if not (kl <= epsilon * (1 + tol) and entropy >= alpha - tol):
             return False
         # complementary slackness: a positive multiplier's bound holds with equality
@@ -220,7 +225,6 @@ def _solve_gating(
 
 def update_gating(
     old: GaussianMixturePolicy,
-    mid: GaussianMixturePolicy,
     batch: Batch,
     log_q: np.ndarray,
     log_density: np.ndarray,
@@ -234,8 +238,7 @@ def update_gating(
 ) -> tuple[np.ndarray, dict[str, Any], bool]:
     """The gating update with the updated sub-policies (docs/algorithms.md §3).
 
-    ``old`` is the policy q that drew ``batch``, ``mid`` the same with the updated sub-policies,
-    ``log_q`` (n, K) = log q(j|x_i), ``log_density`` (n, K) = log π_j(θ_i|x_i) of the updated
+    ``old`` is the policy q that drew ``batch``, ``log_q`` (n, K) = log q(j|x_i), ``log_density`` (n, K) = log π_j(θ_i|x_i) of the updated
     sub-policies, −inf outside sample i's group (as
     :func:`~ladips.learners.subpolicy.update_subpolicies` returns it); ``warm_start`` (2,) the last accepted (η, ω) (NaN before the
     first), updated in place. The bounds: mean KL ≤ ε and mean entropy ≥ α ∈ [0, ln K], checked to
@@ -259,9 +262,10 @@ def update_gating(
     rho_bar, info["gating_ess"], info["gating_starved"] = fit_gating_models(
         x, batch.rewards, log_density, batch.importance, ridge, min_ess
     )
-    params = _solve_gating(old, mid, x, log_q, rho_bar, warm_start, epsilon, alpha, tol)
+    phi = quadratic_features(old.check_contexts(x))  # as gating_log_probs computes it
+    params = _solve_gating(old.rho, phi, log_q, rho_bar, warm_start, epsilon, alpha, tol)
     if params is None:
-        rho = _max_entropy_gating(old, mid, x, log_q, epsilon, alpha, tol)
+        rho = _max_entropy_gating(old.rho, phi, log_q, epsilon, alpha, tol)
         info["gating_failed"] = rho is None
         return (old.rho, info, False) if rho is None else (rho, info, True)
     info["gating_eta"], info["gating_omega"] = float(params[0]), float(params[1])

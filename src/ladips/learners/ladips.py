@@ -115,7 +115,6 @@ class LaDiPS(Learner):
         )
         rho, gating, infeasible = update_gating(
             old,
-            mid,
             batch,
             log_gating,
             log_density,

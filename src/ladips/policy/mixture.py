@@ -43,6 +43,7 @@ __all__ = [
     "GaussianMixturePolicy",
     "cholesky_inverse",
     "expected_gaussian_kl",
+    "gating_kl_and_entropy",
     "gaussian_log_density",
 ]
 
@@ -99,6 +100,15 @@ def _log_density(
     white = diff @ np.swapaxes(chol_inv, 1, 2)
     maha = np.sum(white * white, axis=2).T
     return -0.5 * (maha + logdet + thetas.shape[1] * _LOG_2PI)
+
+
+def gating_kl_and_entropy(log_p: np.ndarray, log_q: np.ndarray) -> tuple[float, float]:
+    """mean_i KL(p(·|x_i)‖q(·|x_i)) and mean_i H(p(·|x_i)) of two gatings from their log
+    probabilities (n, K) on the same contexts (as :meth:`GaussianMixturePolicy.gating_kl` and
+    :meth:`~GaussianMixturePolicy.gating_entropy` compute them)."""
+    p = np.exp(log_p)
+    kl = float(np.mean(np.sum(p * (log_p - log_q), axis=1)))
+    return kl, float(np.mean(-np.sum(p * log_p, axis=1)))
 
 
 def cholesky_inverse(chol: np.ndarray) -> np.ndarray:
