@@ -44,6 +44,7 @@ from threadpoolctl import ThreadpoolController
 from .._math import normalised_exp
 from .._validation import check_array
 from ..policy import GaussianMixturePolicy
+from ..policy.mixture import gating_kl_and_entropy
 from .params import HyperParameters, param_specs
 from .reuse import Batch, ReuseBuffer, auto_max_samples
 
@@ -101,6 +102,7 @@ def core_metrics(
     ess: np.ndarray,
     gating_failed: bool = False,
     kl_weights: np.ndarray | None = None,
+    log_gating: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """The per-update part of :data:`CORE_METRICS`, from the old and the returned policy.
 
@@ -113,12 +115,16 @@ def core_metrics(
     gating_failed : bool
     kl_weights : array, shape (n, K), optional
         Context weights of each component's expected KL (default: the old gating q(j|x_i)).
+    log_gating : array, shape (n, K), optional
+        log q(j|x_i) of the old gating on the batch's contexts, if the caller has it.
     """
     x = batch.contexts
     starved = np.asarray(starved, dtype=bool).copy()
     failed = np.asarray(failed, dtype=bool) & ~starved
+    log_q = old.gating_log_probs(x) if log_gating is None else log_gating
     if kl_weights is None:
-        kl_weights = normalised_exp(old.gating_log_probs(x), axis=0)
+        kl_weights = normalised_exp(log_q, axis=0)
+    gating_kl, gating_entropy = gating_kl_and_entropy(new.gating_log_probs(x), log_q)
     return {
         "updated": ~(starved | failed),
         "starved": starved,
@@ -126,8 +132,8 @@ def core_metrics(
         "kl": new.component_kl(old, x, kl_weights),
         "entropy": new.component_entropy(),
         "ess": np.asarray(ess, dtype=float).copy(),
-        "gating_kl": new.gating_kl(old, x),
-        "gating_entropy": new.gating_entropy(x),
+        "gating_kl": gating_kl,
+        "gating_entropy": gating_entropy,
         "gating_failed": bool(gating_failed),
     }
 

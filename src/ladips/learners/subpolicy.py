@@ -581,5 +581,6 @@ def step_metrics(
         ess=sub.pop("ess"),
         gating_failed=gating.pop("gating_failed"),
         kl_weights=context_weights(log_gating),
+        log_gating=log_gating,
     )
     return {**metrics, **sub, **gating}
