@@ -100,7 +100,7 @@ class LaDiPS(Learner):
 
     def update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
         old, p = self.policy, self.params
-        log_gating = old.gating_log_probs(batch.contexts)  # q(j|x_i), used by both layers
+        log_gating = batch.gating_log_probs(old)  # q(j|x_i), used by both layers
         mid, log_density, sub = update_subpolicies(
             old,
             batch,

@@ -69,7 +69,7 @@ class ContextualMORE(Learner):
 
     def update(self, batch: Batch) -> tuple[GaussianMixturePolicy, dict[str, Any]]:
         old, p = self.policy, self.params
-        log_gating = old.gating_log_probs(batch.contexts)  # log q(j|x) = 0 for K = 1
+        log_gating = batch.gating_log_probs(old)  # log q(j|x) = 0 for K = 1
         new, _, sub = update_subpolicies(
             old,
             batch,

@@ -40,6 +40,9 @@ class Batch:
     components : int array, shape (n,), or None
         The sub-policy that drew each sample; ``None`` if the caller did not say (possible only for
         a policy with one group).
+    log_gating, log_components : arrays, shape (n, K), or None
+        log q(j|x_i) and log q(θ_i|x_i, j) (every component, no group mask) of the policy q being
+        updated, where the batch's maker has computed them (the reuse buffer), else None.
     """
 
     contexts: np.ndarray
@@ -47,10 +50,26 @@ class Batch:
     rewards: np.ndarray
     importance: np.ndarray
     components: np.ndarray | None = None
+    log_gating: np.ndarray | None = None
+    log_components: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return self.rewards.shape[0]
+
+    def gating_log_probs(self, policy: GaussianMixturePolicy) -> np.ndarray:
+        """log q(j|x_i), shape (n, K), of ``policy``, the policy being updated (``log_gating``
+        where the batch holds it)."""
+        if self.log_gating is None:
+            return policy.gating_log_probs(self.contexts)
+        return self.log_gating
+
+    def component_log_probs(self, policy: GaussianMixturePolicy) -> np.ndarray:
+        """log q(θ_i|x_i, j), shape (n, K), of ``policy``, the policy being updated
+        (``log_components`` where the batch holds it)."""
+        if self.log_components is None:
+            return policy.component_log_probs(self.contexts, self.thetas)
+        return self.log_components
 
 
 def auto_max_samples(n: int, policy: GaussianMixturePolicy) -> int:
@@ -142,14 +161,16 @@ class ReuseBuffer:
         logd[:m, :T] = old_logd
         for col, behaviour in enumerate(old_policies):  # loop over ≤ 20 policies, not samples
             logd[m:, col] = _group_log_prob(behaviour, contexts, thetas, components)
-        logd[:, T] = _group_log_prob(policy, x, t, comp)
+        # the current policy's densities of the batch: kept for the update, which needs them too
+        log_gating, log_components = policy.gating_log_probs(x), policy.component_log_probs(x, t)
+        logd[:, T] = _group_log_prob(policy, x, t, comp, (log_gating, log_components))
         source = np.concatenate([src, np.full(n, T, dtype=np.intp)])
         counts = np.bincount(source, minlength=T + 1)
         log_mix = logsumexp(logd + np.log(counts / (m + n)), axis=1)
         log_c = logd[:, T] - log_mix
         c = np.exp(log_c - log_c.max())
         c /= c.mean()
-        batch = Batch(x, t, r, c, None if np.any(comp < 0) else comp)
+        batch = Batch(x, t, r, c, None if np.any(comp < 0) else comp, log_gating, log_components)
 
         def remember() -> None:
             keep = slice(max(m + n - self.capacity, 0), m + n)
@@ -164,7 +185,18 @@ class ReuseBuffer:
 
 
 def _group_log_prob(
-    policy: GaussianMixturePolicy, x: np.ndarray, t: np.ndarray, comp: np.ndarray
+    policy: GaussianMixturePolicy,
+    x: np.ndarray,
+    t: np.ndarray,
+    comp: np.ndarray,
+    densities: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """log π(θ|x) over each sample's group (the plain mixture density with one group)."""
-    return policy.log_prob(x, t, comp if policy.n_groups > 1 else None)
+    """log π(θ|x) over each sample's group (the plain mixture density with one group);
+    ``densities``: the policy's gating and component log densities (n, K) of (x, t), if known
+    (then as :meth:`~ladips.policy.GaussianMixturePolicy.log_prob` computes it from them)."""
+    groups = comp if policy.n_groups > 1 else None
+    if densities is None:
+        return policy.log_prob(x, t, groups)
+    joint = densities[0] + densities[1]
+    mask = policy.group_mask(groups, joint.shape[0])
+    return logsumexp(joint if mask is None else np.where(mask, joint, -np.inf), axis=1)

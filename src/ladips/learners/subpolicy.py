@@ -471,7 +471,7 @@ def _log_joint(
     """log q(j|x_i) + log q(θ_i|x_i, j) and log q(θ_i|x_i, j), both −inf outside sample i's group,
     and the group mask."""
     mask = old.group_mask(batch.components, batch.n)
-    log_density = old.component_log_probs(batch.contexts, batch.thetas)
+    log_density = batch.component_log_probs(old)
     log_joint = log_gating + log_density
     if mask is not None:  # only the sample's group (docs/algorithms.md §1.2)
         log_joint = np.where(mask, log_joint, -np.inf)
