@@ -22,6 +22,7 @@ import numpy as np
 
 from .._math import effective_sample_size, logsumexp
 from ..policy import GaussianMixturePolicy
+from ..policy.mixture import log_probs_of
 
 __all__ = ["Batch", "ReuseBuffer", "auto_max_samples"]
 
@@ -159,8 +160,9 @@ class ReuseBuffer:
         T = len(old_policies)
         logd = np.empty((m + n, T + 1))
         logd[:m, :T] = old_logd
-        for col, behaviour in enumerate(old_policies):  # loop over ≤ 20 policies, not samples
-            logd[m:, col] = _group_log_prob(behaviour, contexts, thetas, components)
+        if T:  # the ≤ 20 behaviour policies' components evaluated together
+            groups = components if policy.n_groups > 1 else None
+            logd[m:, :T] = log_probs_of(old_policies, contexts, thetas, groups)
         # the current policy's densities of the batch: kept for the update, which needs them too
         log_gating, log_components = policy.gating_log_probs(x), policy.component_log_probs(x, t)
         logd[:, T] = _group_log_prob(policy, x, t, comp, (log_gating, log_components))

@@ -45,6 +45,7 @@ __all__ = [
     "expected_gaussian_kl",
     "gating_kl_and_entropy",
     "gaussian_log_density",
+    "log_probs_of",
 ]
 
 _FORMAT = "ladips.GaussianMixturePolicy/2"
@@ -674,3 +675,35 @@ class GaussianMixturePolicy:
             and np.array_equal(self._rho, other._rho)
             and np.array_equal(self._groups, other._groups)
         )
+
+
+def log_probs_of(
+    policies: list[GaussianMixturePolicy],
+    contexts: np.ndarray,
+    thetas: np.ndarray,
+    components: np.ndarray | None = None,
+) -> np.ndarray:
+    """log π_t(θ_i|x_i) of several policies of the same shapes and groups, shape (n, T): their
+    :meth:`~GaussianMixturePolicy.log_prob` columns, the T·K components evaluated together."""
+    first = policies[0]
+    contexts = first.check_contexts(contexts)
+    n, T, K = contexts.shape[0], len(policies), first.n_components
+    thetas = first.check_thetas(thetas, n)
+
+    def stacked(name: str) -> np.ndarray:
+        return np.concatenate([getattr(policy, name) for policy in policies])
+
+    gating = quadratic_features(contexts) @ stacked("_rho").T
+    log_gating = log_softmax(gating.reshape(n, T, K), axis=2)
+    log_components = _log_density(
+        thetas,
+        linear_features(contexts),
+        stacked("_A"),
+        stacked("_chol_inv"),
+        stacked("_logdet"),
+    )
+    joint = log_gating + log_components.reshape(n, T, K)
+    mask = first.group_mask(components, n)
+    if mask is not None:
+        joint = np.where(mask[:, None, :], joint, -np.inf)
+    return logsumexp(joint, axis=2)
