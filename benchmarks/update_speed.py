@@ -11,7 +11,10 @@ Settings measured (BLAS limited to one thread, as inside the learners):
   the kept samples come from 19 different behaviour policies, and the reuse ESS is printed.
 
 The rewards come from a contextual quadratic with a random negative definite curvature; the policy is
-spread like an early iteration of the reaching task. The step shares are measured by timing the
+spread like an early iteration of the reaching task. Each setting prints the median and the shortest
+update and their ratio to a reference timed right after each update in the same process: K plain
+``lstsq`` fits of the reward model's size (:func:`reference_time`) — on a shared, loaded machine the
+ratio and the shortest time are the figures to compare. The step shares are measured by timing the
 learner's own functions (weights, reward model, both duals, gating reward models) inside the update, with
 a profiler-free wrapper, so they add up to slightly less than the whole.
 
@@ -112,7 +115,8 @@ def bench(K: int, d: int, dx: int, n_new: int, max_samples: int, repeats: int) -
             new.tell(x0, t0_, rewards(t0_, x0, H))
         return new
 
-    def update(lr: ladips.LaDiPS, steps: dict[str, list[float]]) -> tuple[float, float]:
+    def update(lr: ladips.LaDiPS, steps: dict[str, list[float]]) -> tuple[float, float, float]:
+        """One update's time, its reuse ESS, and the time of the reference right after it."""
         x = contexts(n_new, dx, rng)
         thetas = lr.ask(x, rng)
         r = rewards(thetas, x, H)
@@ -121,21 +125,27 @@ def bench(K: int, d: int, dx: int, n_new: int, max_samples: int, repeats: int) -
         with timed(steps):
             t0 = time.perf_counter()
             metrics = lr.tell(x, thetas, r)
-            return time.perf_counter() - t0, metrics["reuse_ess"]
+            elapsed = time.perf_counter() - t0
+        return elapsed, metrics["reuse_ess"], reference_time(K, metrics["n_samples"], d, dx)
 
     n = max_samples if max_samples else n_new
     head = f"K={K:2d} dθ={d:2d} dx={dx} N={n:4d}" + (f" ({n_new} new)" if max_samples else "")
     cold_steps: dict[str, list[float]] = defaultdict(list)
-    cold = [update(learner(), cold_steps)[0] for _ in range(repeats + 1)][1:]
+    cold = [update(learner(), cold_steps) for _ in range(repeats + 1)][1:]
     run, run_steps = learner(), defaultdict(list)
     warm = [update(run, run_steps) for _ in range(repeats + 1)][1:]
-    for label, times, steps, ess in (
-        ("first update (cold)", cold, cold_steps, None),
-        (f"next {repeats} updates of a run", [t for t, _ in warm], run_steps, [e for _, e in warm]),
+    for label, results, steps in (
+        ("first update (cold)", cold, cold_steps),
+        (f"next {repeats} updates of a run", warm, run_steps),
     ):
+        times, ess, ref = (np.array(v) for v in zip(*results, strict=True))
         total = float(np.median(times))
-        extra = f", reuse ESS {np.median(ess):.0f}" if max_samples and ess else ""
-        print(f"{head}, {label}: median {1e3 * total:7.2f} ms{extra}")
+        extra = f", reuse ESS {np.median(ess):.0f}" if max_samples else ""
+        print(
+            f"{head}, {label}: median {1e3 * total:7.2f} ms, shortest {1e3 * times.min():7.2f} ms; "
+            f"ratio to {K} lstsq fits of the model's size run after each: median "
+            f"{np.median(times / ref):5.3f}, of the shortest {times.min() / ref.min():5.3f}{extra}"
+        )
         for step, v in steps.items():
             v = np.array(v[1:])
             print(
@@ -201,6 +211,17 @@ def bench_duals(repeats: int) -> None:
         f"10 sub-policy duals (cold start): reduced 1-D Newton {1e3 * a:6.2f} ms, L-BFGS-B on "
         f"(η, ω) {1e3 * b:6.2f} ms, ratio {b / a:4.1f}x; dual value ours − L-BFGS-B ≤ {max(gaps):.1e}"
     )
+
+
+def reference_time(K: int, n: int, d: int, dx: int) -> float:
+    """Seconds of the reference of the ratio: K plain ``lstsq`` fits of the reward model's size
+    (n samples, all monomials of degree ≤ 2 of z = (θ, x)), as :func:`reference_reward_models`."""
+    rng = np.random.default_rng(3)
+    z = rng.standard_normal((n, d + dx))
+    W = np.full((K, n), 1.0 / n)
+    t0 = time.perf_counter()
+    reference_reward_models(z, -np.sum(z**2, axis=1), W)
+    return time.perf_counter() - t0
 
 
 def reference_reward_models(z: np.ndarray, r: np.ndarray, W: np.ndarray) -> list[np.ndarray]:
