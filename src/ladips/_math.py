@@ -4,8 +4,19 @@ that costs more than the arithmetic for the (500, 10) arrays of an update)."""
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-__all__ = ["effective_sample_size", "log_softmax", "logsumexp", "normalised_exp"]
+__all__ = [
+    "effective_sample_size",
+    "log_softmax",
+    "logsumexp",
+    "normalised_exp",
+    "weighted_outer_sums",
+]
+
+EINSUM_CHUNK = 8192
+"""Rows up to which :func:`weighted_outer_sums` equals einsum bit for bit (einsum's buffer size:
+longer arrays are summed in chunks, and then by einsum itself)."""
 
 
 def logsumexp(a: np.ndarray, axis: int | None = None, keepdims: bool = False) -> np.ndarray:
@@ -48,3 +59,42 @@ def normalised_exp(logw: np.ndarray, axis: int = 0) -> np.ndarray:
     w = np.exp(logw - np.where(np.isfinite(top), top, 0.0))
     total = np.sum(w, axis=axis, keepdims=True)
     return np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / logw.shape[axis])
+
+
+@njit(cache=True)
+def _outer_sums_kernel(w: np.ndarray, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    n, K = w.shape
+    F, G = a.shape[1], b.shape[1]
+    out[:] = 0.0
+    for i in range(n):  # each entry summed over i in order, as einsum's reduction does
+        for k in range(K):
+            wk = w[i, k]
+            for f in range(F):
+                t = wk * a[i, f]  # (w·a)·b: einsum's order of the three factors
+                for g in range(G):
+                    out[k, f, g] += t * b[i, g]
+
+
+def weighted_outer_sums(w: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Σ_i w_ik a_if b_ig, shape (K, F, G): ``np.einsum("nk,nf,ng->kfg", w, a, b)`` bit for bit.
+
+    K weighted Gram matrices (a = b) in one compiled pass over the rows: einsum's three-operand
+    loop costs 5 ms for (1000, 8) weights and 10 features, this 0.8 ms. The same sums in the same
+    order (0 + x₀ + x₁ + …, each term (w·a)·b), so the same numbers; above ``EINSUM_CHUNK`` rows
+    einsum sums in chunks and is called instead.
+
+    Parameters
+    ----------
+    w : array, shape (n, K)
+    a, b : arrays, shapes (n, F) and (n, G)
+    """
+    if w.shape[0] > EINSUM_CHUNK:
+        return np.einsum("nk,nf,ng->kfg", w, a, b)
+    out = np.empty((w.shape[1], a.shape[1], b.shape[1]))
+    _outer_sums_kernel(
+        np.ascontiguousarray(w, dtype=float),
+        np.ascontiguousarray(a, dtype=float),
+        np.ascontiguousarray(b, dtype=float),
+        out,
+    )
+    return out

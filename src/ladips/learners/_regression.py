@@ -12,7 +12,7 @@ from scipy.linalg import LinAlgError
 from scipy.linalg.blas import dsyrk
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from .._math import log_softmax
+from .._math import log_softmax, weighted_outer_sums
 
 __all__ = [
     "SCALE_FLOOR",
@@ -116,7 +116,7 @@ def _softmax_hessian(P: np.ndarray, X: np.ndarray, s: np.ndarray, ridge: float) 
     PX = (P[:, :, None] * X[:, None, :]).reshape(n, K * F)
     H = -(sPX.T @ PX).reshape(K, F, K, F)
     blocks = np.arange(K)
-    H[blocks, :, blocks, :] += np.einsum("nk,nf,ng->kfg", s[:, None] * P, X, X)
+    H[blocks, :, blocks, :] += weighted_outer_sums(s[:, None] * P, X, X)
     return H.reshape(K * F, K * F) + ridge * np.eye(K * F)
 
 

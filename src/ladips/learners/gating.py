@@ -21,7 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from .._math import effective_sample_size, log_softmax, logsumexp, normalised_exp
+from .._math import (
+    effective_sample_size,
+    log_softmax,
+    logsumexp,
+    normalised_exp,
+    weighted_outer_sums,
+)
 from ..policy import GaussianMixturePolicy, quadratic_features
 from ..policy.mixture import gating_kl_and_entropy
 from ._dual import DUAL_STARTS, ETA_MAX, minimise_dual
@@ -86,7 +92,7 @@ def fit_gating_models(
     w = normalised_exp(logw)
     ess = np.where(np.isfinite(logw.max(axis=0)), effective_sample_size(w, axis=0), 0.0)
     starved = (ess < min_ess) | (ess == 0.0)
-    gram = np.einsum("nk,nf,ng->kfg", w, phis, phis)
+    gram = weighted_outer_sums(w, phis, phis)
     beta = ridge_solve(gram, (w * rs[:, None]).T @ phis, ridge)
     rho_bar = unstandardise(beta, mean, scale)
     if np.any(starved):

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from .._io import atomic_write_bytes, npz_bytes
-from .._math import log_softmax, logsumexp
+from .._math import log_softmax, logsumexp, weighted_outer_sums
 from .._validation import check_array, check_rng
 from .features import linear_features, n_quadratic_features, quadratic_features
 
@@ -581,7 +581,7 @@ class GaussianMixturePolicy:
         total = w.sum(axis=0, keepdims=True)
         w = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / n)
         psi = linear_features(contexts)
-        moment = np.einsum("nk,np,nq->kpq", w, psi, psi)
+        moment = weighted_outer_sums(w, psi, psi)
         return expected_gaussian_kl(
             self._A, self._cov, self._logdet, other._A, other.precision, other._logdet, moment
         )
