@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dtrtrs
 
 from .._io import atomic_write_bytes, npz_bytes
 from .._math import log_softmax, logsumexp, weighted_outer_sums
@@ -113,8 +113,20 @@ def gating_kl_and_entropy(log_p: np.ndarray, log_q: np.ndarray) -> tuple[float, 
 
 
 def cholesky_inverse(chol: np.ndarray) -> np.ndarray:
-    """L⁻¹ of a lower triangular Cholesky factor L, shape (d, d)."""
-    return solve_triangular(chol, np.eye(chol.shape[0]), lower=True)
+    """L⁻¹ of a lower triangular Cholesky factor L (finite), shape (d, d).
+
+    ``scipy.linalg.solve_triangular(L, I, lower=True)`` without its wrappers (validation, array-API
+    dispatch: 0.3 ms of a 15 × 15 solve under load): the same LAPACK call (``trtrs``, on Lᵀ
+    transposed when L is C-ordered, as scipy does), the same numbers.
+    """
+    eye = np.eye(chol.shape[0])
+    if chol.flags.f_contiguous:
+        inv, info = dtrtrs(chol, eye, lower=1, trans=0)
+    else:
+        inv, info = dtrtrs(chol.T, eye, lower=0, trans=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular Cholesky factor (trtrs info {info})")
+    return inv
 
 
 def gaussian_log_density(
