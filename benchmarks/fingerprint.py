@@ -115,7 +115,10 @@ def compare(hashes: dict, arrays: dict[str, np.ndarray], path: Path) -> int:
                     size = f"  max |Δ| {np.nanmax(diff) if diff.size else 0.0:.3g}"
             print(f"DIFF {name} {key}{size}")
     total = sum(len(v) for v in hashes.values())
-    print(f"{len(hashes)} runs, {total} arrays: " + ("IDENTICAL" if not differ else f"{differ} DIFFER"))
+    print(
+        f"{len(hashes)} runs, {total} arrays: "
+        + ("IDENTICAL" if not differ else f"{differ} DIFFER")
+    )
     return differ
 
 

@@ -79,7 +79,14 @@ def test_subpolicy_loop_densities_equal_the_new_policys(groups, shared):
 
     def update(min_ess):
         return subpolicy.update_subpolicies(
-            old, batch, log_gating, np.ones((4, 2)), xi=0.5, h=1.0, ridge=1e-6, tol=1e-3,
+            old,
+            batch,
+            log_gating,
+            np.ones((4, 2)),
+            xi=0.5,
+            h=1.0,
+            ridge=1e-6,
+            tol=1e-3,
             min_ess=min_ess,
         )
 
@@ -127,9 +134,7 @@ def test_core_metrics_with_the_old_gating_passed_in_are_the_same():
     batch = _batch(old, rng)
     args = {"starved": np.zeros(3, bool), "failed": np.zeros(3, bool), "ess": np.ones(3)}
     plain = core_metrics(old, new, batch, **args)
-    passed = core_metrics(
-        old, new, batch, **args, log_gating=old.gating_log_probs(batch.contexts)
-    )
+    passed = core_metrics(old, new, batch, **args, log_gating=old.gating_log_probs(batch.contexts))
     assert plain.keys() == passed.keys()
     for key, value in plain.items():
         np.testing.assert_array_equal(passed[key], value)
