@@ -203,3 +203,27 @@ def test_direct_lbfgsb_gives_minimizes_iterates(alpha):
             fun, x0, jac=True, method="L-BFGS-B", bounds=bounds, options=_dual.LBFGS_OPTIONS
         ).x
         np.testing.assert_array_equal(_dual._lbfgsb_direct(fun, x0, lower, upper), expected)
+
+
+def test_gram_on_the_transpose_and_in_place_factorisation_give_the_same_numbers():
+    from scipy.linalg.blas import dsyrk
+    from scipy.linalg.lapack import dpotrf, dpotrs
+
+    from ladips.learners._regression import ridge_solve, weighted_gram
+
+    rng = np.random.default_rng(9)
+    rphi = rng.standard_normal((500, 153)) * rng.random(500)[:, None]
+    gram = weighted_gram(rphi)
+    np.testing.assert_array_equal(np.tril(gram), np.tril(dsyrk(1.0, rphi, trans=1, lower=1)))
+    rhs = rng.standard_normal(153)
+    reg = np.array(gram, order="C")  # the former path: a C copy, factorised in a Fortran copy
+    reg[np.arange(1, 153), np.arange(1, 153)] += 1e-6
+    expected = dpotrs(dpotrf(reg, lower=1, clean=0)[0], rhs, lower=1)[0]
+    np.testing.assert_array_equal(ridge_solve(gram, rhs, 1e-6), expected)
+    # a singular system: least squares on the matrix as it was before the failed factorisation
+    singular = weighted_gram(np.repeat(rphi[:, :3], 2, axis=1))
+    rhs = rng.standard_normal(6)
+    full = np.tril(singular) + np.tril(singular, -1).T
+    np.testing.assert_array_equal(
+        ridge_solve(singular, rhs, 0.0), np.linalg.lstsq(full, rhs, rcond=None)[0]
+    )
