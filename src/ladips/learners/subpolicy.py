@@ -27,6 +27,7 @@ parameters.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,7 +37,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 from .._math import effective_sample_size, logsumexp, normalised_exp
 from ..policy import GaussianMixturePolicy, linear_features
 from ..policy.features import triu_pairs, weighted_quadratic_features
-from ..policy.mixture import expected_gaussian_kl, gaussian_log_density
+from ..policy.mixture import cholesky_inverse, expected_gaussian_kl, gaussian_log_density
 from ._dual import DUAL_STARTS, ETA_MAX, increasing_root, minimise_dual, root_tolerance
 from ._regression import ridge_solve, weighted_gram, weighted_moments
 from .base import Batch, core_metrics
@@ -197,6 +198,19 @@ def fit_quadratic_model(
     return QuadraticModel(Q=Q, linear=linear, const=const)
 
 
+_LAST_FACTOR: list[tuple[Any, float, Any]] = [(None, np.nan, None)]
+"""(problem, η, factor) of the last :meth:`SubpolicyProblem.factor` (one entry, replaced at once:
+a hit needs the same problem object, so a problem built from another's fields never sees its F)."""
+
+
+@functools.lru_cache(maxsize=16)
+def _identity(d: int) -> np.ndarray:
+    """The identity (d, d), read-only (cached: the root finder solves with it at every step)."""
+    eye = np.eye(d)
+    eye.setflags(write=False)
+    return eye
+
+
 @dataclass(frozen=True)
 class SubpolicyProblem:
     """The data of one component's dual: old component, reward model, context moments, bounds.
@@ -217,7 +231,7 @@ class SubpolicyProblem:
 
     @property
     def _eye(self) -> np.ndarray:
-        return np.eye(self.A.shape[0])
+        return _identity(self.A.shape[0])
 
     @classmethod
     def build(
@@ -252,12 +266,21 @@ class SubpolicyProblem:
         return max(1e-8, 2.0 * mu * (1.0 + 1e-6) + 1e-10) if mu > 0 else 1e-8
 
     def factor(self, eta: float) -> tuple[np.ndarray, float] | None:
-        """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite."""
+        """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite.
+
+        The last result is kept (for this problem object and this η): the root finder's last step
+        and the bounds check at the root ask for the same factor. F is shared: do not modify it.
+        """
+        last = _LAST_FACTOR[0]
+        if last[0] is self and last[1] == eta:
+            return last[2]
         chol, info = dpotrf(eta * self.P - 2.0 * self.Qtt, lower=1, clean=0)
-        if info != 0:
-            return None
-        F = dpotrs(chol, self._eye, lower=1)[0]
-        return 0.5 * (F + F.T), float(-2.0 * np.log(np.diag(chol)).sum())
+        fac = None
+        if info == 0:
+            F = dpotrs(chol, self._eye, lower=1)[0]
+            fac = 0.5 * (F + F.T), float(-2.0 * np.log(np.diag(chol)).sum())
+        _LAST_FACTOR[0] = (self, eta, fac)
+        return fac
 
     def omega_star(self, logdet_F: float, eta: float) -> float:
         """The ω that minimises the dual for this η: H(π_j) = ½ log|2πe (η+ω) F| = β in closed form,
@@ -273,7 +296,7 @@ class SubpolicyProblem:
         if fac is None:
             return np.inf, np.nan, 0.0
         omega = self.omega_star(fac[1], eta)
-        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac)
+        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac, value=False)
         curvature = H[0, 0] - H[0, 1] ** 2 / H[1, 1] if omega > 0 else H[0, 0]
         return float(grad[0]), float(curvature), omega
 
@@ -290,9 +313,13 @@ class SubpolicyProblem:
 
 
 def _dual_terms(
-    params: np.ndarray, pb: SubpolicyProblem, factor: tuple[np.ndarray, float] | None
+    params: np.ndarray,
+    pb: SubpolicyProblem,
+    factor: tuple[np.ndarray, float] | None,
+    value: bool = True,
 ) -> tuple[float, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray, float, float]] | None:
-    """g, ∇g and the terms (F, PF, PD, τ, tr PF) the Hessian needs; None where Λ is not PD."""
+    """g (NaN unless ``value``), ∇g and the terms (F, PF, PD, τ, tr PF) the Hessian needs; None
+    where Λ is not PD."""
     eta, omega = float(params[0]), float(params[1])
     fac = pb.factor(eta) if factor is None else factor
     if fac is None:
@@ -302,13 +329,15 @@ def _dual_terms(
     FG = F @ pb.G
     tau = eta + omega
     logdet_new = d * np.log(tau) + logdet_F
-    g = (
-        eta * pb.xi
-        - omega * pb.beta
-        + 0.5 * np.sum((pb.G.T @ FG) * pb.C)
-        - 0.5 * eta * (d * _LOG_2PI + pb.logdet_cov)
-        + 0.5 * tau * (d * _LOG_2PI + logdet_new)
-    )
+    g = np.nan
+    if value:
+        g = (
+            eta * pb.xi
+            - omega * pb.beta
+            + 0.5 * np.sum((pb.G.T @ FG) * pb.C)
+            - 0.5 * eta * (d * _LOG_2PI + pb.logdet_cov)
+            + 0.5 * tau * (d * _LOG_2PI + logdet_new)
+        )
     PF = pb.P @ F
     PD = pb.P @ FG
     tr_pf = float(np.trace(PF))
@@ -335,10 +364,15 @@ def subpolicy_dual(
 
 
 def subpolicy_dual_hessian(
-    params: np.ndarray, problem: SubpolicyProblem, factor: tuple[np.ndarray, float] | None = None
+    params: np.ndarray,
+    problem: SubpolicyProblem,
+    factor: tuple[np.ndarray, float] | None = None,
+    *,
+    value: bool = True,
 ) -> tuple[float, np.ndarray, np.ndarray]:
-    """:func:`subpolicy_dual` and its Hessian, shape (2, 2) (docs/algorithms.md §2.5)."""
-    terms = _dual_terms(params, problem, factor)
+    """:func:`subpolicy_dual` and its Hessian, shape (2, 2) (docs/algorithms.md §2.5); the dual's
+    value is NaN unless ``value`` (the root finder needs only the derivatives)."""
+    terms = _dual_terms(params, problem, factor, value)
     if terms is None:
         return np.inf, np.zeros(2), np.eye(2)
     g, grad, (F, PF, PD, tau, tr_pf) = terms
@@ -359,6 +393,8 @@ def subpolicy_dual_hessian(
 
 Solution = tuple[tuple[np.ndarray, np.ndarray], tuple[float, float], int]
 """((A′, Σ′), (η, ω), tries) of a solved sub-policy dual."""
+_FactoredSolution = tuple[tuple[np.ndarray, np.ndarray, np.ndarray], tuple[float, float], int]
+"""((A′, Σ′, L′), (η, ω), tries), L′ the lower Cholesky factor of Σ′ (``np.linalg.cholesky``)."""
 
 
 def _checked(
@@ -366,9 +402,9 @@ def _checked(
     params: np.ndarray,
     tol: float,
     factor: tuple[np.ndarray, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """(A′, Σ′) at ``params`` = (η, ω) if they are finite and meet both bounds (to ``tol``), else
-    None (docs/algorithms.md §8.1)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(A′, Σ′, L′) at ``params`` = (η, ω) if they are finite and meet both bounds (to ``tol``),
+    else None (docs/algorithms.md §8.1); L′ is the Cholesky factor of Σ′ the check computed."""
     d = pb.A.shape[0]
     finite = bool(np.all(np.isfinite(params)))
     new = pb.solve(params[0], params[1], factor) if finite else None
@@ -383,7 +419,7 @@ def _checked(
     kl = expected_gaussian_kl(A_new, cov_new, logdet, pb.A, pb.P, pb.logdet_cov, pb.C)
     entropy = 0.5 * (logdet + d * (_LOG_2PI + 1.0))
     ok = kl <= pb.xi * (1 + tol) and entropy >= pb.beta - tol
-    return (A_new, cov_new) if ok else None
+    return (A_new, cov_new, chol) if ok else None
 
 
 def solve_subpolicy(
@@ -394,11 +430,22 @@ def solve_subpolicy(
 
     Returns ((A′, Σ′), (η, ω), tries), or None if no start passes the bounds check.
     """
+    solution = _solve_factored(pb, warm, tol)
+    if solution is None:
+        return None
+    (A_new, cov_new, _), params, tries = solution
+    return (A_new, cov_new), params, tries
+
+
+def _solve_factored(
+    pb: SubpolicyProblem, warm: tuple[float, float] | np.ndarray, tol: float
+) -> _FactoredSolution | None:
+    """:func:`solve_subpolicy` with Σ′'s Cholesky factor L′ in the solution, as the check had it."""
     eta_lo = pb.eta_min()
     eta = increasing_root(
         lambda e: pb.reduced_slope(e)[:2], warm[0], eta_lo, ETA_MAX, root_tolerance(pb.xi)
     )
-    fac = pb.factor(eta)
+    fac = pb.factor(eta)  # usually the root finder's last η: the factor kept by factor()
     params = np.array([eta, pb.omega_star(fac[1], eta) if fac is not None else np.nan])
     tries, solution = 1, _checked(pb, params, tol, fac)
     if solution is None:  # then the full two-variable dual from the starting points
@@ -420,13 +467,18 @@ def solve_subpolicy(
 
 def _log_joint(
     old: GaussianMixturePolicy, batch: Batch, log_gating: np.ndarray
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """log q(j|x_i) + log q(θ_i|x_i, j), −inf outside sample i's group, and the group mask."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """log q(j|x_i) + log q(θ_i|x_i, j) and log q(θ_i|x_i, j), both −inf outside sample i's group,
+    and the group mask."""
     mask = old.group_mask(batch.components, batch.n)
-    log_joint = log_gating + old.component_log_probs(batch.contexts, batch.thetas)
+    log_density = batch.component_log_probs(old)
+    log_joint = log_gating + log_density
     if mask is not None:  # only the sample's group (docs/algorithms.md §1.2)
         log_joint = np.where(mask, log_joint, -np.inf)
-    return log_joint, mask
+        log_density = np.where(mask, log_density, -np.inf)
+    # a copy in the memory layout of component_log_probs (a transposed view): the gating's column
+    # reductions over it round as they did over mid.component_log_probs (a C copy changed them)
+    return log_joint, log_density.copy(order="K"), mask
 
 
 def update_subpolicies(
@@ -441,7 +493,7 @@ def update_subpolicies(
     tol: float,
     min_ess: float,
     power: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+) -> tuple[GaussianMixturePolicy, np.ndarray, dict[str, np.ndarray]]:
     """Contextual MORE on each component in sequence (docs/algorithms.md §2).
 
     ``old`` is the policy q that drew ``batch``, ``log_gating`` (n, K) = log q(j|x_i);
@@ -451,8 +503,12 @@ def update_subpolicies(
 
     Returns
     -------
-    A, cov : arrays, shapes (K, dθ, dx + 1) and (K, dθ, dθ)
-        The new sub-policies.
+    mid : GaussianMixturePolicy
+        ``old`` with the new sub-policies (and the old gating); Σ′'s factors are those of the bounds
+        check (the same as a fresh factorisation: ``np.linalg.cholesky``).
+    log_density : array, shape (n, K)
+        log π_j(θ_i|x_i) of ``mid``'s sub-policies, −inf outside sample i's group (the gating step's
+        input: equal to ``mid.component_log_probs`` masked).
     info : dict of arrays, shape (K,)
         ``eta``, ``omega``, ``tries`` (0 where not updated), ``ess``, ``starved``, ``failed``.
     """
@@ -461,10 +517,11 @@ def update_subpolicies(
     z = np.concatenate([theta, x], axis=1)
     psi = linear_features(x)
     q_context = context_weights(log_gating)
-    log_joint, mask = _log_joint(old, batch, log_gating)
+    log_joint, log_density, mask = _log_joint(old, batch, log_gating)
     focus = reward_focus(r)
     reference = (z.std(axis=0), float(r.std()))
-    A, cov, chol = old.A.copy(), old.cov.copy(), old.cholesky
+    A, cov, chol = old.A.copy(), old.cov.copy(), old.cholesky.copy()
+    chol_inv = old.inverse_cholesky.copy()
     info = {k: np.zeros(K) for k in ("eta", "omega", "ess", "tries")} | {
         k: np.zeros(K, dtype=bool) for k in ("failed", "starved")
     }
@@ -478,17 +535,29 @@ def update_subpolicies(
         model = fit_quadratic_model(z, r, w, ridge, reference)
         C = (psi * q_context[:, j, None]).T @ psi
         problem = SubpolicyProblem.build(A[j], chol[j], model, C, xi, entropy_old[j] - h)
-        solution = solve_subpolicy(problem, warm_start[j], tol)
+        solution = _solve_factored(problem, warm_start[j], tol)
         if solution is None:
             info["failed"][j] = True
             continue
-        (A[j], cov[j]), (eta, omega), tries = solution
+        (A[j], cov[j], chol[j]), (eta, omega), tries = solution
         info["eta"][j], info["omega"][j], info["tries"][j] = eta, omega, tries
         warm_start[j] = eta, omega
-        log_joint[:, j] = log_gating[:, j] + gaussian_log_density(theta, psi, A[j], cov[j])
+        chol_inv[j] = cholesky_inverse(chol[j])
+        log_density[:, j] = gaussian_log_density(theta, psi, A[j], cov[j], (chol[j], chol_inv[j]))
+        log_joint[:, j] = log_gating[:, j] + log_density[:, j]
         if mask is not None:
             log_joint[~mask[:, j], j] = -np.inf
-    return A, cov, info
+            log_density[~mask[:, j], j] = -np.inf
+    mid = old.replace(A=A, cov=cov, factors=(chol, chol_inv))
+    # a component left as it was keeps old's column, unless mid's log|Σ_j| (summed over a C copy
+    # of the factor) rounds differently from old's (a policy built from non-C arrays, e.g. a
+    # task's initial policy): then mid's own density, as mid.component_log_probs would give it
+    stale = np.flatnonzero((info["tries"] == 0) & (mid.logdet_cov != old.logdet_cov))
+    if stale.size:
+        log_density[:, stale] = mid._component_log_probs(x, theta, stale)
+        if mask is not None:
+            log_density[:, stale] = np.where(mask[:, stale], log_density[:, stale], -np.inf)
+    return mid, log_density, info
 
 
 def step_metrics(
@@ -512,5 +581,6 @@ def step_metrics(
         ess=sub.pop("ess"),
         gating_failed=gating.pop("gating_failed"),
         kl_weights=context_weights(log_gating),
+        log_gating=log_gating,
     )
     return {**metrics, **sub, **gating}
