@@ -55,6 +55,7 @@ def run(
     test_every: int,
     save: str | None = None,
     weight_iterations: int = 100,
+    overrides: dict[str, float] | None = None,
 ) -> dict[str, float]:
     """One SVSL run; prints a line per test; saves the final model in ``save`` (a directory)."""
     task = PlanarObstacle()
@@ -66,6 +67,7 @@ def run(
         n_additions=additions,
         iterations_per_component=iterations,
         weight_iterations=weight_iterations,
+        **(overrides or {}),
     )
     rollouts, wall0, cpu0 = 0, time.perf_counter(), time.process_time()
     update_cpu = 0.0
@@ -169,6 +171,13 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=350, help="iterations per component")
     parser.add_argument("--test-every", type=int, default=350)
     parser.add_argument("--weight-iterations", type=int, default=100)
+    parser.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="other SVSLParams fields, e.g. --set start_candidates=100 beta=2",
+    )
     parser.add_argument("--update-times", action="store_true")
     parser.add_argument("--save", help="directory for the final models (svsl_obstacle_seed<N>.npz)")
     args = parser.parse_args()
@@ -177,6 +186,8 @@ def main() -> None:
     if args.update_times:
         update_times()
         return
+    overrides = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    print("overrides:", overrides or "none")
     results = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         res = run(
@@ -186,6 +197,7 @@ def main() -> None:
             args.test_every,
             args.save,
             args.weight_iterations,
+            overrides,
         )
         results.append(res)
         print(

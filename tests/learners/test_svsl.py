@@ -11,14 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ladips.learners import check_core_metrics
-from ladips.learners.svsl import (
-    SVSL,
-    SVSLParams,
-    categorical_step,
-    check_curriculum_task,
-    more_step,
-    sample_sizes,
-)
+from ladips.learners.svsl import SVSL, SVSLParams, check_curriculum_task, sample_sizes
 from ladips.policy.local_experts import ComponentStart, LocalExpertsPolicy
 from ladips.tasks.obstacle import PlanarObstacle
 from ladips.tasks.toy import ContextualQuadratic
@@ -148,49 +141,6 @@ def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc):
         check_step(learner, before, metrics)
 
 
-def test_more_step_with_an_entropy_bonus_maximises_reward_plus_bonus_entropy():
-    # max E[−a θ²] + b H over N(m, s²): s² = b / (2a), m = 0 (no binding KL bound)
-    rng = np.random.default_rng(0)
-    a, b = 3.0, 0.6
-    theta = rng.normal(0.3, 1.0, (400, 1))
-    result = more_step(
-        np.array([[0.3]]),
-        np.eye(1),
-        theta,
-        -a * theta[:, 0] ** 2,
-        np.ones((400, 1)),
-        kl_bound=100.0,
-        entropy_bound=-50.0,
-        bonus=b,
-        ridge=1e-10,
-        tol=1e-3,
-        warm=np.ones(2),
-    )
-    assert result is not None
-    (mean, cov), (eta, _) = result
-    assert cov[0, 0] == pytest.approx(b / (2 * a), rel=1e-6)
-    assert mean[0, 0] == pytest.approx(0.0, abs=1e-6)
-    assert eta < 1e-6
-
-
-@given(seed=st.integers(0, 2**31 - 1), K=st.integers(2, 6), bonus=st.sampled_from([0.0, 1.0]))
-def test_categorical_step_respects_its_bounds_and_improves(seed, K, bonus):
-    rng = np.random.default_rng(seed)
-    log_q = np.log(rng.dirichlet(np.ones(K)))
-    r = 3.0 * rng.standard_normal(K)
-    q = np.exp(log_q)
-    h_q = -(q @ log_q)
-    log_p = categorical_step(
-        log_q, r, kl_bound=0.01, entropy_bound=0.99 * h_q, bonus=bonus, tol=TOL
-    )
-    assert log_p is not None
-    p = np.exp(log_p)
-    assert p.sum() == pytest.approx(1.0)
-    assert p @ (log_p - log_q) <= 0.01 * (1 + TOL)
-    assert -(p @ log_p) >= 0.99 * h_q - TOL
-    assert p @ r - bonus * (p @ log_p) >= q @ r - bonus * (q @ log_q) - 1e-9
-
-
 # ----------------------------------------------------------------------------- the schedule
 
 
@@ -286,9 +236,10 @@ def test_same_seed_gives_the_same_model_and_the_arguments_are_not_modified():
 
 
 def test_failed_steps_keep_the_old_distributions_and_are_reported(monkeypatch):
+    import ladips.learners.bonus as bonus
     import ladips.learners.svsl as svsl
 
-    monkeypatch.setattr(svsl, "solve_subpolicy", lambda pb, warm, tol: None)
+    monkeypatch.setattr(bonus, "solve_subpolicy", lambda pb, warm, tol: None)
     monkeypatch.setattr(svsl, "categorical_step", lambda *args, **kwargs: None)
     rng = np.random.default_rng(6)
     policy = random_model(rng, K=2, d=3, dc=1)

@@ -69,17 +69,12 @@ from ..policy import linear_features
 from ..policy.features import n_quadratic_features
 from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
 from ..policy.mixture import gaussian_log_density
-from ._dual import DUAL_STARTS, ETA_MAX, minimise_dual
-from ._regression import weighted_moments
 from .base import _BLAS, NONFINITE_CHOICES
+from .bonus import BonusProblem, clip_covariance, more_step
+from .categorical import categorical_step
 from .params import POSITIVE, HyperParameters, Range, param
-from .subpolicy import (
-    MIN_ESS,
-    SubpolicyProblem,
-    fit_quadratic_model,
-    solve_subpolicy,
-    subpolicy_dual_hessian,
-)
+from .subpolicy import MIN_ESS
+from .svsl_weights import weight_phase_data, weight_rewards
 
 __all__ = [
     "SVSL",
@@ -90,11 +85,8 @@ __all__ = [
     "sample_sizes",
 ]
 
-_LOG_2PI = np.log(2.0 * np.pi)
 _UNIT = Range(0.0, 1.0)
 _COUNT = Range(0.0)
-_KERNEL_SCALE = 0.5
-"""Nadaraya–Watson kernel exp(−‖c − c′‖²/0.5) of the weight step's baseline (the authors')."""
 
 
 @dataclass(frozen=True)
@@ -122,6 +114,12 @@ class SVSLParams(HyperParameters):
         50, "every component is updated on the iterations that are multiples of this", Range(1.0)
     )
     weight_iterations: float = param(100, "T_w, weight steps at the end", _COUNT)
+    start_candidates: float = param(
+        0,
+        "0: an added component's context mean drawn by start.draw (the authors'); M ≥ 1: the "
+        "least covered of M candidates uniform in start.context_bounds (§11.6.1)",
+        _COUNT,
+    )
     delete_factor: float = param(
         5.0,
         "delete the newest component if its mean reward < this × the others' (0: never)",
@@ -149,6 +147,7 @@ class SVSLParams(HyperParameters):
 
 _INTEGER_PARAMS = (
     "n_additions",
+    "start_candidates",
     "iterations_per_component",
     "fine_tune_every",
     "weight_iterations",
@@ -179,123 +178,6 @@ def check_curriculum_task(task: object, policy: LocalExpertsPolicy) -> np.ndarra
 
 
 # ============================================================================ the steps
-
-
-@dataclass(frozen=True)
-class BonusProblem(SubpolicyProblem):
-    """The sub-policy dual of max E[r] + b H(π) s.t. KL ≤ ξ, H ≥ β: ω ≥ b (docs/algorithms.md §11.3).
-
-    ``bonus`` b is in standardised reward units. The reduced dual's ω*(η) = max(τ − η, b); the
-    two-variable fallback of :func:`solve_subpolicy` searches ω ≥ 0, and its result is accepted
-    by the same bound check.
-    """
-
-    bonus: float = 0.0
-
-    def omega_star(self, logdet_F: float, eta: float) -> float:
-        return max(super().omega_star(logdet_F, eta), self.bonus)
-
-    def reduced_slope(self, eta: float) -> tuple[float, float, float]:
-        """As :meth:`SubpolicyProblem.reduced_slope`, the curvature that of ω fixed where ω*(η)
-        is at its floor b (there ∂ω*/∂η = 0)."""
-        fac = self.factor(eta)
-        if fac is None:
-            return np.inf, np.nan, 0.0
-        omega = self.omega_star(fac[1], eta)
-        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac)
-        curvature = H[0, 0] - H[0, 1] ** 2 / H[1, 1] if omega > self.bonus else H[0, 0]
-        return float(grad[0]), float(curvature), omega
-
-
-def more_step(
-    mean_map: np.ndarray,
-    chol: np.ndarray,
-    z: np.ndarray,
-    targets: np.ndarray,
-    psi: np.ndarray,
-    *,
-    kl_bound: float,
-    entropy_bound: float,
-    bonus: float,
-    ridge: float,
-    tol: float,
-    warm: np.ndarray,
-) -> tuple[tuple[np.ndarray, np.ndarray], tuple[float, float]] | None:
-    """One MORE step on a Gaussian N(A ψ, L Lᵀ) from samples with uniform weights.
-
-    Parameters
-    ----------
-    mean_map : array, shape (d, p)
-        A; ``z[:, :d]`` are the samples of the Gaussian, ``z[:, d:]`` their contexts.
-    chol : array, shape (d, d)
-    z : array, shape (n, d + dx)
-    targets : array, shape (n,)
-    psi : array, shape (n, p)
-        ψ of the contexts (ones (n, 1) for a Gaussian without context).
-    kl_bound, entropy_bound, bonus, ridge, tol
-        ε, the entropy bound, the entropy bonus (raw reward units), the ridge and the check
-        tolerance.
-    warm : array, shape (2,)
-        The last (η, ω), the first start.
-
-    Returns
-    -------
-    ((A′, Σ′), (η, ω)), or None if the dual has no solution that meets the bounds.
-    """
-    n = targets.shape[0]
-    w = np.full(n, 1.0 / n)
-    model = fit_quadratic_model(z, targets, w, ridge)
-    scale = float(weighted_moments(targets, w)[1])
-    base = SubpolicyProblem.build(mean_map, chol, model, psi.T @ psi / n, kl_bound, entropy_bound)
-    problem = BonusProblem(**vars(base), bonus=bonus / scale)
-    solution = solve_subpolicy(problem, warm, tol)
-    return None if solution is None else (solution[0], solution[1])
-
-
-def _categorical(log_q: np.ndarray, r: np.ndarray, eta: float, tau: float) -> np.ndarray:
-    a = (r + eta * log_q) / tau
-    return a - logsumexp(a)
-
-
-def categorical_step(
-    log_q: np.ndarray,
-    r: np.ndarray,
-    *,
-    kl_bound: float,
-    entropy_bound: float,
-    bonus: float,
-    tol: float,
-) -> np.ndarray | None:
-    r"""max_π Σ π_o r_o + b H(π) s.t. KL(π ‖ q) ≤ ε, H(π) ≥ β′ (docs/algorithms.md §11.5).
-
-    π ∝ q^{η/τ} exp(r/τ), τ = η + ω + b, with (η, ω) ≥ 0 the minimiser of the dual
-    g = η ε − ω β′ + τ log Σ_o exp((r_o + η log q_o)/τ); ∂g/∂η = ε − KL, ∂g/∂ω = H − β′.
-
-    Returns
-    -------
-    log π : array, shape (K,), or None if no start gives a π that meets both bounds.
-    """
-
-    def measures(p: np.ndarray) -> tuple[np.ndarray, float, float]:
-        log_p = _categorical(log_q, r, p[0], p[0] + p[1] + bonus)
-        probs = np.exp(log_p)
-        return log_p, float(probs @ (log_p - log_q)), float(-(probs @ log_p))
-
-    def dual(p: np.ndarray) -> tuple[float, np.ndarray]:
-        tau = p[0] + p[1] + bonus
-        if not tau > 0:
-            return np.inf, np.zeros(2)
-        _, kl, entropy = measures(p)
-        lz = float(logsumexp((r + p[0] * log_q) / tau))
-        g = p[0] * kl_bound - p[1] * entropy_bound + tau * lz
-        return g, np.array([kl_bound - kl, entropy - entropy_bound])
-
-    def accept(p: np.ndarray) -> bool:
-        _, kl, entropy = measures(p)
-        return kl <= kl_bound * (1 + tol) and entropy >= entropy_bound - tol
-
-    found, _, ok = minimise_dual(dual, DUAL_STARTS, [(1e-12, ETA_MAX), (0.0, ETA_MAX)], accept)
-    return measures(found)[0] if ok and found is not None else None
 
 
 # ============================================================================ the learner
@@ -404,6 +286,11 @@ class SVSL:
                 raise ValueError(
                     "start must be a ComponentStart when n_additions > 0 (e.g. the task's "
                     f"component_start), got {type(start).__name__}"
+                )
+            if p.start_candidates > 0 and start.context_bounds is None:
+                raise ValueError(
+                    "start_candidates > 0 needs a start with context_bounds (the box of the "
+                    "candidate context means)"
                 )
             shape = (policy.dim_theta, policy.dim_context + 1)
             if start.expert_A.shape != shape:
@@ -522,7 +409,11 @@ class SVSL:
                 self._keep(np.arange(self._policy.n_components - 1))
                 self._events["deleted"] += 1
             assert self._start is not None
-            self._policy = self._policy.append(self._start.draw(1, rng))  # π(o) uniform
+            M = int(self._params.start_candidates)
+            added = (
+                self._start.draw_uncovered(self._policy, M, rng) if M else self._start.draw(1, rng)
+            )
+            self._policy = self._policy.append(added)  # π(o) uniform
             p = self._policy
             self._buffers.append(_Buffer.empty(p.dim_context, p.dim_theta))
             for key in self._warm:
@@ -724,40 +615,21 @@ class SVSL:
                 failed[o] = True
                 continue
             (m_new, S_new), self._warm["context"][o] = result
-            mean[o], cov[o], clipped[o] = (
-                m_new[:, 0],
-                *self._clip(m_new[:, 0], S_new, policy, o, h_context[o]),
+            mean[o] = m_new[:, 0]
+            cov[o], clipped[o] = clip_covariance(
+                mean[o],
+                S_new,
+                (policy.context_mean[o], policy.context_precision[o], policy.logdet_context_cov[o]),
+                std_range=(p.context_std_min, p.context_std_max),
+                kl_bound=p.context_kl,
+                entropy_bound=self._entropy_bound(h_context[o]),
+                tol=p.tol,
             )
         return mean, cov, {"context_failed": failed, "context_clipped": clipped}, gating
 
     def _entropy_bound(self, entropy: float) -> float:
         p = self._params
         return p.entropy_floor + p.entropy_keep * (entropy - p.entropy_floor)
-
-    def _clip(
-        self, m: np.ndarray, S: np.ndarray, old: LocalExpertsPolicy, o: int, h_old: float
-    ) -> tuple[np.ndarray, bool]:
-        """S with eigenvalues clipped to [σ_min², σ_max²] if that still meets both bounds."""
-        p = self._params
-        lam, V = np.linalg.eigh(S)
-        low, high = p.context_std_min**2, p.context_std_max**2
-        if np.all((lam >= low) & (lam <= high)):
-            return S, False
-        S_clip = (V * np.clip(lam, low, high)) @ V.T
-        S_clip = 0.5 * (S_clip + S_clip.T)
-        prec = old.context_precision[o]
-        logdet = float(np.sum(np.log(np.clip(lam, low, high))))
-        diff = m - old.context_mean[o]
-        kl = 0.5 * (
-            np.sum(prec * S_clip)
-            + diff @ prec @ diff
-            - m.shape[0]
-            + old.logdet_context_cov[o]
-            - logdet
-        )
-        entropy = 0.5 * (logdet + m.shape[0] * (_LOG_2PI + 1.0))
-        ok = kl <= p.context_kl * (1 + p.tol) and entropy >= self._entropy_bound(h_old) - p.tol
-        return (S_clip, True) if ok else (S, False)
 
     def _expert_steps(
         self,
@@ -803,8 +675,15 @@ class SVSL:
         p, policy = self._params, self._policy
         data = self._weight_data
         if data is None:
-            data = self._weight_data = self._weight_phase_data(policy)
-        r = self._weight_rewards(policy.log_weights, data)
+            owner = np.repeat(np.arange(policy.n_components), [b.n for b in self._buffers])
+            data = self._weight_data = weight_phase_data(
+                policy,
+                np.concatenate([b.contexts for b in self._buffers]),
+                np.concatenate([b.thetas for b in self._buffers]),
+                np.concatenate([b.rewards for b in self._buffers]),
+                owner,
+            )
+        r = weight_rewards(policy.log_weights, data, alpha=p.alpha, beta=p.beta)
         log_w = categorical_step(
             policy.log_weights,
             r,
@@ -814,56 +693,6 @@ class SVSL:
             tol=p.tol,
         )
         return None if log_w is None else policy.replace(log_weights=log_w)
-
-    def _weight_phase_data(self, policy: LocalExpertsPolicy) -> dict[str, np.ndarray]:
-        """The fixed parts of the weight phase's targets: densities, kernel, start gating."""
-        c = np.concatenate([b.contexts for b in self._buffers])
-        t = np.concatenate([b.thetas for b in self._buffers])
-        owner = np.repeat(np.arange(policy.n_components), [b.n for b in self._buffers])
-        log_context = policy.context_log_probs(c)  # (N, K) log π(c_i|o)
-        norms = np.sum(c * c, axis=1)
-        sq = np.maximum(norms[:, None] + norms[None, :] - 2.0 * (c @ c.T), 0.0)
-        data = {
-            "rewards": np.concatenate([b.rewards for b in self._buffers]),
-            "owner": owner,
-            "log_context": log_context,
-            "log_expert": policy.component_log_probs(c, t),
-            "kernel": np.exp(-sq / _KERNEL_SCALE).astype(np.float32),
-            "context_entropy": policy.context_entropy(),
-            "expert_entropy": policy.component_entropy(),
-        }
-        data["log_gate0"] = self._log_gating(policy.log_weights, data)
-        return data
-
-    @staticmethod
-    def _log_gating(log_weights: np.ndarray, data: dict[str, np.ndarray]) -> np.ndarray:
-        """log π(o_i|c_i) of each sample's own component under the weights ``log_weights``."""
-        joint = log_weights + data["log_context"]
-        rows = np.arange(joint.shape[0])
-        return joint[rows, data["owner"]] - logsumexp(joint, axis=1)
-
-    def _weight_rewards(self, log_weights: np.ndarray, data: dict[str, np.ndarray]) -> np.ndarray:
-        """r_o of the weight step (docs/algorithms.md §11.5), shape (K,)."""
-        p = self._params
-        owner = data["owner"]
-        rows = np.arange(owner.shape[0])
-        log_gate = self._log_gating(log_weights, data)
-        joint = log_weights + data["log_context"] + data["log_expert"]
-        log_resp = joint[rows, owner] - logsumexp(joint, axis=1)
-        w = np.exp(log_gate - data["log_gate0"])
-        sums = data["kernel"] @ np.stack([w * data["rewards"], w], axis=1).astype(np.float32)
-        baseline = sums[:, 0].astype(float) / sums[:, 1]
-        targets = (
-            data["rewards"]
-            + p.alpha * log_resp
-            + p.alpha * data["expert_entropy"][owner]
-            + (p.beta - p.alpha) * log_gate
-            - baseline
-        )
-        K = log_weights.shape[0]
-        counts = np.bincount(owner, minlength=K)
-        sums = np.bincount(owner, weights=targets, minlength=K)
-        return sums / np.maximum(counts, 1) + p.beta * data["context_entropy"]
 
     # ------------------------------------------------------------------ metrics
 

@@ -577,7 +577,10 @@ class ComponentStart:
     """Where SVSL's components start: the initial model and every added component.
 
     A component starts with the expert (``expert_A``, ``expert_cov``) and a context distribution
-    N(m, ``context_cov``) whose mean is drawn m ~ N(``context_mean_loc``, diag(``context_mean_std``²)).
+    N(m, ``context_cov``). :meth:`draw` draws its mean m ~ N(``context_mean_loc``,
+    diag(``context_mean_std``²)) (the authors' rule); :meth:`draw_uncovered` takes the candidate of
+    least model context density π(c) among candidates uniform in ``context_bounds``
+    (docs/algorithms.md §11.6.1).
 
     Attributes
     ----------
@@ -585,6 +588,8 @@ class ComponentStart:
     expert_cov : array, shape (dθ, dθ)
     context_mean_loc, context_mean_std : array, shape (dc,)
     context_cov : array, shape (dc, dc)
+    context_bounds : array, shape (2, dc), optional
+        The box ((low...), (high...)) of :meth:`draw_uncovered`'s candidates (the task's box).
     """
 
     expert_A: np.ndarray
@@ -592,6 +597,7 @@ class ComponentStart:
     context_mean_loc: np.ndarray
     context_mean_std: np.ndarray
     context_cov: np.ndarray
+    context_bounds: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         expert_A = check_array(self.expert_A, "expert_A")
@@ -609,6 +615,11 @@ class ComponentStart:
         }
         if np.any(checked["context_mean_std"] < 0):
             raise ValueError("context_mean_std must be ≥ 0")
+        if self.context_bounds is not None:
+            bounds = check_array(self.context_bounds, "context_bounds", (2, dc))
+            if np.any(bounds[0] > bounds[1]):
+                raise ValueError("context_bounds must be (low, high) with low ≤ high")
+            checked["context_bounds"] = bounds
         try:
             GaussianMixturePolicy(A=expert_A[None], cov=checked["expert_cov"][None])
         except ValueError as err:
@@ -625,6 +636,49 @@ class ComponentStart:
         means = check_rng(rng).normal(
             self.context_mean_loc, self.context_mean_std, size=(K, self.context_mean_loc.shape[0])
         )
+        return self.at(means)
+
+    def draw_uncovered(
+        self, policy: LocalExpertsPolicy, n_candidates: int, rng: np.random.Generator
+    ) -> LocalExpertsPolicy:
+        """One component whose context mean is where ``policy`` covers the box worst.
+
+        Draws ``n_candidates`` contexts uniform in ``context_bounds`` and takes the one of least
+        log π(c) = log Σ_o π(o) π(c|o) under ``policy`` (the first on ties).
+
+        Parameters
+        ----------
+        policy : LocalExpertsPolicy
+            The current model, of the start's dimensions.
+        n_candidates : int
+            M ≥ 1 (M = 1: a context mean uniform in the box).
+        rng : numpy.random.Generator
+
+        Returns
+        -------
+        LocalExpertsPolicy with one component (weight 1).
+        """
+        n_candidates = check_count(n_candidates, "n_candidates")
+        if n_candidates < 1:
+            raise ValueError("n_candidates must be ≥ 1")
+        if self.context_bounds is None:
+            raise ValueError(
+                "draw_uncovered needs the start's context_bounds (the box of its candidates)"
+            )
+        if (policy.dim_theta, policy.dim_context + 1) != self.expert_A.shape:
+            raise ValueError(
+                f"policy has dθ = {policy.dim_theta}, dc = {policy.dim_context}; the start "
+                f"expert_A has shape {self.expert_A.shape}"
+            )
+        low, high = self.context_bounds
+        candidates = check_rng(rng).uniform(low, high, size=(n_candidates, low.shape[0]))
+        best = int(np.argmin(policy.context_log_prob(candidates)))
+        return self.at(candidates[best : best + 1])
+
+    def at(self, context_means: np.ndarray) -> LocalExpertsPolicy:
+        """Components started here with the context means ``context_means`` (K, dc), uniform π(o)."""
+        means = check_array(context_means, "context_means", (None, self.context_mean_loc.shape[0]))
+        K = means.shape[0]
         return LocalExpertsPolicy(
             A=np.broadcast_to(self.expert_A, (K, *self.expert_A.shape)),
             cov=np.broadcast_to(self.expert_cov, (K, *self.expert_cov.shape)),

@@ -192,6 +192,7 @@ class PlanarObstacle:
             context_mean_loc=np.mean(self.context_bounds, axis=0),
             context_mean_std=np.array([1.5, 3.0]),
             context_cov=np.eye(self.dim_context),
+            context_bounds=self.context_bounds,
         )
 
     def __repr__(self) -> str:
