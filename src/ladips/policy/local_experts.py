@@ -35,8 +35,9 @@ import numpy as np
 from .._io import atomic_write_bytes, npz_bytes
 from .._math import logsumexp
 from .._validation import check_array, check_count, check_rng
+from ._densities import MixtureDensities, draw_components
 from .features import n_quadratic_features
-from .mixture import ACTIVE_THRESHOLD, GaussianMixturePolicy
+from .mixture import GaussianMixturePolicy
 
 __all__ = ["ComponentStart", "LocalExpertsPolicy"]
 
@@ -44,14 +45,6 @@ _FORMAT = "ladips.LocalExpertsPolicy/1"
 _LOG_2PI = np.log(2.0 * np.pi)
 _WEIGHT_TOLERANCE = 1e-9
 """|log Σ_o π(o)| allowed in ``log_weights``."""
-
-
-def _draw_components(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One index per row of ``probs`` (n, K) by inversion of the cumulative sums (as
-    :meth:`GaussianMixturePolicy.sample` draws from its gating: one uniform per row)."""
-    cdf = np.cumsum(probs, axis=1)
-    u = rng.random((probs.shape[0], 1)) * cdf[:, -1:]
-    return np.minimum((cdf <= u).sum(axis=1), probs.shape[1] - 1).astype(np.intp)
 
 
 def _context_mixture(
@@ -84,7 +77,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-class LocalExpertsPolicy:
+class LocalExpertsPolicy(MixtureDensities):
     """K components, each a Gaussian context distribution π(c|o) and a linear-Gaussian expert.
 
     Parameters
@@ -375,10 +368,6 @@ class LocalExpertsPolicy:
         joint = self._contexts.joint_log_probs(self._no_context(contexts.shape[0]), contexts)
         return joint - logsumexp(joint, axis=1, keepdims=True)
 
-    def gating_probs(self, contexts: np.ndarray) -> np.ndarray:
-        """π(o|c_i), shape (n, K); rows sum to one."""
-        return np.exp(self.gating_log_probs(contexts))
-
     def sample_contexts(
         self,
         n: int,
@@ -413,30 +402,9 @@ class LocalExpertsPolicy:
         """log N(θ_i | μ_o(c_i), Σ_o) for every sample and component, shape (n, K)."""
         return self._experts.component_log_probs(contexts, thetas)
 
-    def joint_log_probs(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """log π(o|c_i) + log π(θ_i|c_i, o), shape (n, K).
-
-        With several groups, ``components`` (n,) is required and entries of components outside
-        sample i's group are −inf (as for :meth:`GaussianMixturePolicy.joint_log_probs`).
-        """
-        joint = self.gating_log_probs(contexts) + self.component_log_probs(contexts, thetas)
-        mask = self._experts.group_mask(components, joint.shape[0])
-        return joint if mask is None else np.where(mask, joint, -np.inf)
-
-    def log_prob(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """log π(θ_i|c_i) = log Σ_o π(o|c_i) π(θ_i|c_i, o), shape (n,)."""
-        return logsumexp(self.joint_log_probs(contexts, thetas, components), axis=1)
-
-    def responsibilities(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """π(o|c_i, θ_i), shape (n, K); rows sum to one (zero outside sample i's group)."""
-        joint = self.joint_log_probs(contexts, thetas, components)
-        return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+    def group_mask(self, components: np.ndarray | None, n: int) -> np.ndarray | None:
+        """(n, K) bool: expert k shares sample i's group; None with one group (the experts')."""
+        return self._experts.group_mask(components, n)
 
     def sample(
         self,
@@ -460,7 +428,7 @@ class LocalExpertsPolicy:
         """
         rng = check_rng(rng)
         if components is None:
-            components = _draw_components(self.gating_probs(contexts), rng)
+            components = draw_components(self.gating_probs(contexts), rng)
         return self._experts.sample(contexts, rng, components=components)
 
     # ------------------------------------------------------------------ information measures
@@ -497,10 +465,6 @@ class LocalExpertsPolicy:
         """KL(π(o) ‖ π'(o))."""
         self._check_same_shape(other)
         return float(np.sum(self.weights * (self._log_weights - other._log_weights)))
-
-    def active(self, contexts: np.ndarray, threshold: float = ACTIVE_THRESHOLD) -> np.ndarray:
-        """bool (K,): mean gating probability over ``contexts`` ≥ ``threshold``."""
-        return self.gating_probs(contexts).mean(axis=0) >= threshold
 
     def _check_same_shape(self, other: object) -> None:
         if not isinstance(other, LocalExpertsPolicy) or other.A.shape != self.A.shape:

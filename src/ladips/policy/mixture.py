@@ -34,8 +34,9 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from .._io import atomic_write_bytes, npz_bytes
-from .._math import log_softmax, logsumexp
+from .._math import log_softmax
 from .._validation import check_array, check_rng
+from ._densities import ACTIVE_THRESHOLD, MixtureDensities, draw_components
 from .features import linear_features, n_quadratic_features, quadratic_features
 
 __all__ = [
@@ -48,8 +49,6 @@ __all__ = [
 _FORMAT = "ladips.GaussianMixturePolicy/2"
 _FORMATS_READ = ("ladips.GaussianMixturePolicy/1", _FORMAT)  # /1: saved before groups existed
 
-ACTIVE_THRESHOLD = 0.01
-"""A sub-policy is *active* on a set of contexts if its mean gating probability is at least this."""
 _LOG_2PI = np.log(2.0 * np.pi)
 
 
@@ -143,7 +142,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-class GaussianMixturePolicy:
+class GaussianMixturePolicy(MixtureDensities):
     """Contextual mixture of K linear-Gaussian sub-policies with a softmax gating.
 
     Parameters
@@ -421,10 +420,6 @@ class GaussianMixturePolicy:
         phi = quadratic_features(self.check_contexts(contexts))
         return log_softmax(phi @ self._rho.T, axis=1)
 
-    def gating_probs(self, contexts: np.ndarray) -> np.ndarray:
-        """π(j|x_i), shape (n, K); rows sum to one."""
-        return np.exp(self.gating_log_probs(contexts))
-
     def component_log_probs(self, contexts: np.ndarray, thetas: np.ndarray) -> np.ndarray:
         """log N(θ_i | μ_j(x_i), Σ_j) for every sample and component, shape (n, K)."""
         contexts = self.check_contexts(contexts)
@@ -442,31 +437,6 @@ class GaussianMixturePolicy:
             self._chol_inv[components],
             self._logdet[components],
         )
-
-    def joint_log_probs(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """log π(j|x_i) + log N(θ_i|μ_j(x_i), Σ_j), shape (n, K).
-
-        With several groups, ``components`` (n,) is required and entries of components outside
-        sample i's group are −inf.
-        """
-        joint = self.gating_log_probs(contexts) + self.component_log_probs(contexts, thetas)
-        mask = self.group_mask(components, joint.shape[0])
-        return joint if mask is None else np.where(mask, joint, -np.inf)
-
-    def log_prob(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Mixture log density log π(θ_i|x_i), shape (n,) (over sample i's group with several)."""
-        return logsumexp(self.joint_log_probs(contexts, thetas, components), axis=1)
-
-    def responsibilities(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """π(j|x_i, θ_i), shape (n, K); rows sum to one (zero outside sample i's group)."""
-        joint = self.joint_log_probs(contexts, thetas, components)
-        return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
 
     # ------------------------------------------------------------------ sampling
 
@@ -494,9 +464,7 @@ class GaussianMixturePolicy:
         rng = check_rng(rng)
         n: int = contexts.shape[0]
         if components is None:
-            cdf = np.cumsum(self.gating_probs(contexts), axis=1)
-            u = rng.random(n)[:, None] * cdf[:, -1:]
-            components = np.minimum((cdf <= u).sum(axis=1), self.n_components - 1)
+            components = draw_components(self.gating_probs(contexts), rng)
         else:
             components = self.check_components(components, n)
         psi = linear_features(contexts)
@@ -548,10 +516,6 @@ class GaussianMixturePolicy:
         log_p = self.gating_log_probs(contexts)
         log_q = other.gating_log_probs(contexts)
         return float(np.mean(np.sum(np.exp(log_p) * (log_p - log_q), axis=1)))
-
-    def active(self, contexts: np.ndarray, threshold: float = ACTIVE_THRESHOLD) -> np.ndarray:
-        """bool (K,): mean gating probability over ``contexts`` ≥ ``threshold``."""
-        return self.gating_probs(contexts).mean(axis=0) >= threshold
 
     def gating_entropy(self, contexts: np.ndarray) -> float:
         """mean_i H(π(·|x_i)) of the gating, in nats."""
