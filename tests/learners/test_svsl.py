@@ -30,7 +30,7 @@ def random_model(rng, K=2, d=3, dc=1):
     )
 
 
-def start_for(policy):
+def start_for(policy, bounds=None):
     d, dc = policy.dim_theta, policy.dim_context
     return ComponentStart(
         expert_A=np.zeros((d, dc + 1)),
@@ -38,6 +38,7 @@ def start_for(policy):
         context_mean_loc=np.zeros(dc),
         context_mean_std=np.ones(dc),
         context_cov=0.3 * np.eye(dc),
+        context_bounds=None if bounds is None else np.array([[-bounds] * dc, [bounds] * dc]),
     )
 
 
@@ -112,25 +113,43 @@ def check_step(learner, old, metrics):
 # ----------------------------------------------------------------------------- the steps
 
 
-@settings(max_examples=12)
+@settings(max_examples=16, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
     kind=st.sampled_from(["quadratic", "multimodal", "box", "constant"]),
     log_scale=st.sampled_from([-6, 0, 6]),
     K=st.integers(1, 3),
     dc=st.integers(1, 2),
+    bounds=st.sampled_from(
+        # (ε_θ, ε_c, ε_o, γ, γ_o, α, β): the authors' and tighter / looser ones
+        [
+            (0.01, 0.001, 0.01, 0.99, 0.99, 1e-4, 1.0),
+            (0.1, 0.05, 0.2, 0.9, 0.5, 0.0, 0.0),
+            (1e-3, 1e-4, 1e-3, 0.999, 0.999, 0.5, 2.0),
+        ]
+    ),
+    start_candidates=st.sampled_from([0, 20]),
 )
-def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc):
+def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc, bounds, start_candidates):
     rng = np.random.default_rng(seed)
     policy = random_model(rng, K=K, d=3, dc=dc)
+    eps_theta, eps_c, eps_o, keep, keep_o, alpha, beta = bounds
     learner = SVSL(
         policy,
         n_additions=1,
         iterations_per_component=3,
         fine_tune_every=2,
         weight_iterations=2,
-        start=start_for(policy),
+        start=start_for(policy, bounds=1.0),
         context_std_max=0.5,  # the clipping, and its check, come into play
+        expert_kl=eps_theta,
+        context_kl=eps_c,
+        weight_kl=eps_o,
+        entropy_keep=keep,
+        weight_entropy_keep=keep_o,
+        alpha=alpha,
+        beta=beta,
+        start_candidates=start_candidates,
     )
     while not learner.done:
         contexts, thetas = learner.ask(rng)
@@ -335,6 +354,28 @@ def test_bad_arguments_name_themselves():
     bad[3] = np.nan
     with pytest.raises(ValueError, match="rewards contains NaN"):
         learner.tell(contexts, thetas, bad)
+
+
+def test_an_added_component_starts_where_the_model_covers_the_box_worst():
+    rng = np.random.default_rng(2)
+    policy = random_model(rng, K=1, d=3, dc=2)
+    start = start_for(policy, bounds=2.0)
+    learner = SVSL(
+        policy, n_additions=1, iterations_per_component=2, start=start, start_candidates=50
+    )
+    for _ in range(2):
+        contexts, thetas = learner.ask(rng)
+        learner.tell(contexts, thetas, -np.sum(thetas**2, axis=1))
+    before, state = learner.policy, pickle.dumps(rng.bit_generator.state)
+    learner.ask(rng)  # the addition
+    rng2 = np.random.default_rng(0)
+    rng2.bit_generator.state = pickle.loads(state)
+    expect = start.draw_uncovered(before, 50, rng2)
+    np.testing.assert_array_equal(learner.policy.context_mean[-1], expect.context_mean[0])
+    with pytest.raises(ValueError, match="start_candidates > 0 needs a start with context_bounds"):
+        SVSL(policy, n_additions=1, start=start_for(policy), start_candidates=5)
+    with pytest.raises(ValueError, match="start_candidates must be an integer"):
+        SVSL(policy, n_additions=1, start=start, start_candidates=2.5)
 
 
 def test_non_finite_rewards_can_be_dropped():

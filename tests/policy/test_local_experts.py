@@ -334,9 +334,57 @@ def test_component_start_draws_the_documented_start() -> None:
         start.draw(0, np.random.default_rng(0))
 
 
+def test_a_start_where_the_model_covers_the_box_worst() -> None:
+    start = ComponentStart(
+        expert_A=np.zeros((3, 3)),
+        expert_cov=np.eye(3),
+        context_mean_loc=np.zeros(2),
+        context_mean_std=np.ones(2),
+        context_cov=0.1 * np.eye(2),
+        context_bounds=np.array([[0.0, 0.0], [4.0, 1.0]]),
+    )
+    model = start.at(np.array([[0.5, 0.5], [1.5, 0.5]]))  # covers the left of the box
+    added = start.draw_uncovered(model, 200, np.random.default_rng(0))
+    candidates = np.random.default_rng(0).uniform([0.0, 0.0], [4.0, 1.0], size=(200, 2))
+    best = candidates[np.argmin(model.context_log_prob(candidates))]
+    np.testing.assert_array_equal(added.context_mean, [best])
+    assert added.context_mean[0, 0] > 3.5  # the far right
+    np.testing.assert_array_equal(added.context_cov[0], 0.1 * np.eye(2))
+    np.testing.assert_array_equal(added.A[0], np.zeros((3, 3)))
+    one = start.draw_uncovered(model, 1, np.random.default_rng(1))
+    np.testing.assert_array_equal(
+        one.context_mean, np.random.default_rng(1).uniform([0.0, 0.0], [4.0, 1.0], size=(1, 2))
+    )
+    with pytest.raises(ValueError, match="n_candidates"):
+        start.draw_uncovered(model, 0, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="dθ"):
+        start.draw_uncovered(_other(), 5, np.random.default_rng(0))
+    without = ComponentStart(**{**_start_args(), "context_bounds": None})
+    with pytest.raises(ValueError, match="context_bounds"):
+        without.draw_uncovered(model, 5, np.random.default_rng(0))
+
+
+def _start_args() -> dict:
+    return {
+        "expert_A": np.zeros((3, 3)),
+        "expert_cov": np.eye(3),
+        "context_mean_loc": np.zeros(2),
+        "context_mean_std": np.ones(2),
+        "context_cov": np.eye(2),
+    }
+
+
+def _other() -> LocalExpertsPolicy:
+    return ComponentStart(
+        **{**_start_args(), "expert_A": np.zeros((2, 3)), "expert_cov": np.eye(2)}
+    ).draw(1, np.random.default_rng(0))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
+        ({"context_bounds": np.array([[1.0, 0.0], [0.0, 1.0]])}, "context_bounds must be"),
+        ({"context_bounds": np.zeros((2, 3))}, "context_bounds must have shape"),
         ({"expert_A": np.zeros((3, 1))}, "expert_A must have shape"),
         ({"expert_cov": np.eye(2)}, "expert_cov must have shape"),
         ({"expert_cov": -np.eye(3)}, "expert_cov is not a covariance"),

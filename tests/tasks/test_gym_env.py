@@ -15,10 +15,13 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from ladips.tasks.gym_env import (  # noqa: E402
     ENV_ID,
+    OBSTACLE_ENV_ID,
     TABLE_TENNIS_ENV_ID,
+    PlanarObstacleEnv,
     PlanarReachingEnv,
     TableTennisEnv,
 )
+from ladips.tasks.obstacle import PlanarObstacle  # noqa: E402
 from ladips.tasks.reaching import PlanarReaching  # noqa: E402
 from ladips.tasks.table_tennis import TableTennis  # noqa: E402
 
@@ -168,3 +171,36 @@ def test_table_tennis_bad_use(table_tennis: TableTennis) -> None:
         TableTennisEnv(table_tennis, action_margin=-1.0)
     with pytest.raises(ValueError, match="task must be"):
         TableTennisEnv(PlanarReaching())
+
+
+def test_obstacle_check_env_passes() -> None:
+    _check(gymnasium.make(OBSTACLE_ENV_ID).unwrapped)
+    _check(PlanarObstacleEnv(PlanarObstacle(n_links=5)), skip_render_check=True)
+
+
+def test_obstacle_step_is_one_reach_of_the_wrapped_task() -> None:
+    task = PlanarObstacle()
+    env = PlanarObstacleEnv(task)
+    obs, info = env.reset(seed=4)
+    assert obs.shape == (2,) and env.observation_space.contains(obs) and info == {}
+    np.testing.assert_array_equal(env.reset(seed=4)[0], obs)
+    np.testing.assert_array_equal(env.observation_space.low, task.context_bounds[0])
+    action = np.random.default_rng(1).normal(0.0, 0.3, 10)
+    obs2, reward, terminated, truncated, info = env.step(action)
+    assert terminated and not truncated
+    np.testing.assert_array_equal(obs2, obs)
+    rewards, details = task.evaluate_details(obs[None], action[None])
+    assert reward == rewards[0]
+    np.testing.assert_array_equal(info["end_effector"], details["end_effector"][0])
+    assert info["collision"] == bool(details["collision"][0])
+    assert info["success"] == bool(task.success(obs[None], action[None])[0])
+    # a straight arm reaches (10, 0): the target (7, 0) is 3 away, no success
+    env.reset(options={"context": [7.0, 0.0]})
+    _, reward, *_, info = env.step(np.zeros(10))
+    assert info["distance"] == pytest.approx(3.0) and not info["success"]
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(np.zeros(10))
+    with pytest.raises(ValueError, match="context"):
+        env.reset(options={"context": [0.0, 0.0]})  # outside the box
+    with pytest.raises(ValueError, match="action_bound"):
+        PlanarObstacleEnv(action_bound=-1.0)

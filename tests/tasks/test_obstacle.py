@@ -326,3 +326,40 @@ def test_bad_calls(task: PlanarObstacle) -> None:
         task.sample_contexts(3, 0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="K must be"):
         task.initial_policy(0, rng)
+
+
+@pytest.mark.parametrize("local", [True, False])
+def test_the_figure_shows_obstacles_box_regions_and_postures(
+    task: PlanarObstacle, tmp_path, local: bool
+) -> None:
+    from ladips.tasks.obstacle_draw import policy_figure
+
+    rng = np.random.default_rng(0)
+    K, n = 3, 4
+    policy = task.initial_local_experts(K, rng) if local else task.initial_policy(K, rng)
+    ax = policy_figure(task, policy, rng, postures=n, title="t").axes[0]
+    assert len(ax.patches) == len(OBSTACLES) + 1 + (K if local else 0)
+    assert len(ax.lines) == K * n
+    assert len(ax.collections) == K
+    for line in ax.lines:  # every arm starts at the base and has a point per joint
+        assert line.get_xydata().shape == (task.dim_theta + 1, 2)
+        np.testing.assert_array_equal(line.get_xydata()[0], [0.0, 0.0])
+    paths = task.draw_figures(policy, tmp_path, rng, prefix="svsl_")
+    assert [p.name for p in paths] == ["svsl_obstacle.png"]
+    assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_figure_refuses_a_policy_of_another_task(task: PlanarObstacle, tmp_path) -> None:
+    from ladips.tasks.obstacle_draw import draw_policy
+
+    other = PlanarObstacle(n_links=5).initial_local_experts(2, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="dθ"):
+        draw_policy(task, other, tmp_path / "x.png", np.random.default_rng(0))
+    with pytest.raises(ValueError, match="postures"):
+        draw_policy(
+            task,
+            task.initial_local_experts(1, np.random.default_rng(0)),
+            tmp_path / "x.png",
+            np.random.default_rng(0),
+            postures=0,
+        )

@@ -623,8 +623,6 @@ class ComponentStart:
         LocalExpertsPolicy with one component (weight 1).
         """
         n_candidates = check_count(n_candidates, "n_candidates")
-        if n_candidates < 1:
-            raise ValueError("n_candidates must be ≥ 1")
         if self.context_bounds is None:
             raise ValueError(
                 "draw_uncovered needs the start's context_bounds (the box of its candidates)"

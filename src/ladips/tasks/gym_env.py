@@ -10,11 +10,13 @@ environment wraps a task object: rewards and details come from its ``evaluate``.
   (3,), action = the 9 DMP goals of the stroke. The stroke (``"forehand"`` or ``"backhand"``) is an
   argument of the environment and can be changed per episode with
   ``reset(options={"stroke": "backhand"})``; ``info["stroke"]`` says which one was played.
+- ``"ladips/PlanarObstacle-v0"`` (:class:`PlanarObstacleEnv`): observation = the target (x, y) in
+  the task's box, action = the 10 relative joint angles of SVSL's obstacle reacher.
 
 ``reset(options={"context": x})`` sets the context instead of drawing it; it must have the task's
 context shape, be finite and lie in the observation space (the task's context range).
 
-Importing this module registers both ids::
+Importing this module registers the three ids::
 
     import gymnasium
     import ladips.tasks.gym_env  # noqa: F401  (registers the environments)
@@ -33,20 +35,24 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from .obstacle import PlanarObstacle
 from .reaching import PlanarReaching
 from .table_tennis import TableTennis
 from .table_tennis.strokes import STROKE_NAMES
 
 __all__ = [
     "ENV_ID",
+    "OBSTACLE_ENV_ID",
     "TABLE_TENNIS_ENV_ID",
     "EpisodicTaskEnv",
+    "PlanarObstacleEnv",
     "PlanarReachingEnv",
     "TableTennisEnv",
 ]
 
 ENV_ID = "ladips/PlanarReaching-v0"
 TABLE_TENNIS_ENV_ID = "ladips/TableTennis-v0"
+OBSTACLE_ENV_ID = "ladips/PlanarObstacle-v0"
 
 
 class EpisodicTaskEnv(gymnasium.Env):
@@ -382,12 +388,66 @@ class TableTennisEnv(EpisodicTaskEnv):
         return float(rewards[0]), info
 
 
+class PlanarObstacleEnv(EpisodicTaskEnv):
+    """One episode = one reach of SVSL's obstacle reacher: ``reset`` draws a target in the box,
+    ``step(θ)`` sets the arm's joint angles.
+
+    Parameters
+    ----------
+    task : PlanarObstacle, optional
+        The task to wrap; default ``PlanarObstacle(**task_kwargs)``.
+    action_bound : float
+        The action space is the box [−action_bound, action_bound]^dθ (default π). Any finite
+        action is evaluated; none is clipped.
+    **task_kwargs
+        Passed to :class:`~ladips.tasks.obstacle.PlanarObstacle` when ``task`` is not given.
+
+    Notes
+    -----
+    The observation space is the task's ``context_bounds`` box. ``info`` of a step holds
+    ``end_effector`` (2,), ``distance`` (float), ``collision`` and ``success`` (bool,
+    :meth:`~ladips.tasks.obstacle.PlanarObstacle.success`).
+    """
+
+    task_class = PlanarObstacle
+
+    def __init__(
+        self,
+        task: PlanarObstacle | None = None,
+        *,
+        action_bound: float = float(np.pi),
+        **task_kwargs: Any,
+    ) -> None:
+        super().__init__(task, **task_kwargs)
+        action_bound = float(action_bound)
+        if not (np.isfinite(action_bound) and action_bound > 0):
+            raise ValueError(f"action_bound must be finite and > 0, got {action_bound!r}")
+        low, high = self.task.context_bounds
+        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.action_space = spaces.Box(
+            -action_bound, action_bound, shape=(self.task.dim_theta,), dtype=np.float64
+        )
+
+    def _rollout(self, context: np.ndarray, action: np.ndarray) -> tuple[float, dict[str, Any]]:
+        rewards, d = self.task.evaluate_details(context[None], action[None])
+        info = {
+            "end_effector": d["end_effector"][0].copy(),
+            "distance": float(d["distance"][0]),
+            "collision": bool(d["collision"][0]),
+            "success": bool(self.task.success(context[None], action[None])[0]),
+        }
+        return float(rewards[0]), info
+
+
 def register() -> None:
-    """Register ``"ladips/PlanarReaching-v0"`` and ``"ladips/TableTennis-v0"`` (idempotent)."""
+    """Register ``"ladips/PlanarReaching-v0"``, ``"ladips/TableTennis-v0"`` and
+    ``"ladips/PlanarObstacle-v0"`` (idempotent)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point=f"{__name__}:PlanarReachingEnv")
     if TABLE_TENNIS_ENV_ID not in gymnasium.registry:
         gymnasium.register(id=TABLE_TENNIS_ENV_ID, entry_point=f"{__name__}:TableTennisEnv")
+    if OBSTACLE_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=OBSTACLE_ENV_ID, entry_point=f"{__name__}:PlanarObstacleEnv")
 
 
 register()

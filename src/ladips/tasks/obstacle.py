@@ -28,13 +28,16 @@ The test distribution is uniform in the box, and a rollout succeeds if the end e
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from .._validation import check_array, check_count, check_positive, check_rng
 from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
+from . import obstacle_draw as _draw
 
 __all__ = [
     "CONTEXT_BOUNDS",
@@ -315,6 +318,23 @@ class PlanarObstacle:
             "success": float(_succeeded(details).mean()),
             "collision": float(details["collision"].mean()),
         }
+
+    def draw_figures(
+        self,
+        policy: GaussianMixturePolicy | LocalExpertsPolicy,
+        out: str | os.PathLike,
+        rng: np.random.Generator,
+        *,
+        prefix: str = "",
+        animate: bool = True,
+        title: str = "",
+    ) -> list[Path]:
+        """The obstacles, the target box, each component's region and arm postures
+        (:class:`~ladips.tasks.protocol.DrawsFigures`): see
+        :func:`ladips.tasks.obstacle_draw.draw_figures`."""
+        return _draw.draw_figures(
+            self, policy, out, check_rng(rng), prefix=prefix, animate=animate, title=title
+        )
 
     # ------------------------------------------------------------------ initial policies
 
