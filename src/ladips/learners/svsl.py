@@ -16,18 +16,23 @@ posteriors, recomputed from the buffered samples before every step:
   E_c KL(π(θ|c, o) ‖ q) ≤ ε_θ, H ≥ H₀ + γ (H(q) − H₀);
 * **weight step** (§11.5): π(o) ∝ q(o)^{η/(η+ω+β)} exp(r_o/(η+ω+β)), KL(π(o) ‖ q(o)) ≤ ε_o and
   H(π(o)) ≥ γ_o H(q(o)), r_o the mean over o's buffer of r̃_i − V(c_i) plus β H(π(c|o)), with V
-  a Nadaraya–Watson baseline of the task rewards (:func:`categorical_step`).
+  a Nadaraya–Watson baseline of the task rewards (:func:`~ladips.learners.categorical.categorical_step`
+  on the targets of :mod:`ladips.learners.svsl_weights`).
 
 A fixed entropy bonus b (α or β, divided by the standard deviation of the step's targets, since the
 reward models are standardised) enters the sub-policy dual as a floor on its entropy multiplier:
 max E[r] + b H s.t. KL ≤ ε, H ≥ β′ has the dual of the step without bonus with ω + b in place of ω
-and ω ≥ 0, so the closed form is τ = η + ω + b (:class:`BonusProblem`).
+and ω ≥ 0, so the closed form is τ = η + ω + b (:class:`~ladips.learners.bonus.BonusProblem`;
+both MORE steps are :func:`~ladips.learners.bonus.more_step`, the clipping
+:func:`~ladips.learners.bonus.clip_covariance`).
 
 **The schedule** (§11.6, :class:`SVSLParams`): phase 0 trains the initial components, then each
 of ``n_additions`` phases first deletes the newest component if the mean reward of its buffer is
 below ``delete_factor`` times the mean of the others' (rewards are negative), then adds a component
-from ``start`` (:class:`~ladips.policy.local_experts.ComponentStart`, a random context mean) and
-makes π(o) uniform. A phase has ``iterations_per_component`` iterations; each updates the contexts
+from ``start`` (:class:`~ladips.policy.local_experts.ComponentStart`) and makes π(o) uniform: with
+``start_candidates`` = 0 its context mean is drawn at random (the authors'), with M ≥ 1 it is the
+one of least model context density π(c) among M targets uniform in the task's box, where the model
+covers the box worst (§11.6.1). A phase has ``iterations_per_component`` iterations; each updates the contexts
 and then the expert of the newest component, and of every component on the iterations that are
 multiples of ``fine_tune_every`` (fine-tuning). Then ``weight_iterations`` weight steps, with
 experts and contexts frozen, on one fresh buffer per component; at the end every component with
