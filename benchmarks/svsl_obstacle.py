@@ -3,6 +3,7 @@
     python benchmarks/svsl_obstacle.py                      # 5 seeds, the authors' schedule
     python benchmarks/svsl_obstacle.py --additions 27 --iterations 250   # more, shorter phases
     python benchmarks/svsl_obstacle.py --seeds 1 --additions 3 --iterations 100   # a short run
+    python benchmarks/svsl_obstacle.py --set start_candidates=0   # any other SVSLParams field
     python benchmarks/svsl_obstacle.py --update-times       # update time per phase beside LaDiPS
 
 One seed after another in this process, BLAS on one thread (run it under ``taskset -c N`` to keep

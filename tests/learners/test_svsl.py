@@ -150,6 +150,7 @@ def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc, bounds, st
         alpha=alpha,
         beta=beta,
         start_candidates=start_candidates,
+        remove_threshold=0.0,  # the last step's removal would renumber the components
     )
     while not learner.done:
         contexts, thetas = learner.ask(rng)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import io
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -26,8 +26,21 @@ from .._validation import check_count, check_rng
 from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import LocalExpertsPolicy
 
-if TYPE_CHECKING:
-    from .obstacle import PlanarObstacle
+
+class _Reacher(Protocol):
+    """What the figure reads of :class:`~ladips.tasks.obstacle.PlanarObstacle` (a protocol, so
+    that this module does not import the task that imports it)."""
+
+    dim_context: int
+    dim_theta: int
+    link_length: float
+    obstacles: np.ndarray
+    context_bounds: np.ndarray
+
+    def sample_contexts(self, n: int, rng: np.random.Generator) -> np.ndarray: ...
+
+    def joint_positions(self, thetas: np.ndarray) -> np.ndarray: ...
+
 
 __all__ = ["component_targets", "draw_figures", "draw_policy", "policy_figure"]
 
@@ -36,7 +49,7 @@ _CANDIDATES = 2000
 
 
 def component_targets(
-    task: PlanarObstacle,
+    task: _Reacher,
     policy: GaussianMixturePolicy | LocalExpertsPolicy,
     n: int,
     rng: np.random.Generator,
@@ -55,7 +68,7 @@ def component_targets(
 
 
 def policy_figure(
-    task: PlanarObstacle,
+    task: _Reacher,
     policy: GaussianMixturePolicy | LocalExpertsPolicy,
     rng: np.random.Generator,
     *,
@@ -107,7 +120,7 @@ def policy_figure(
 
 
 def draw_policy(
-    task: PlanarObstacle,
+    task: _Reacher,
     policy: GaussianMixturePolicy | LocalExpertsPolicy,
     path: str | os.PathLike,
     rng: np.random.Generator,
@@ -144,7 +157,7 @@ def draw_policy(
 
 
 def draw_figures(
-    task: PlanarObstacle,
+    task: _Reacher,
     policy: GaussianMixturePolicy | LocalExpertsPolicy,
     out: str | os.PathLike,
     rng: np.random.Generator,
