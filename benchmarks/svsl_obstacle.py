@@ -1,19 +1,23 @@
 """SVSL on the planar obstacle reacher: test reward, success, K and time over a run, per seed.
 
-    python benchmarks/svsl_obstacle.py                      # 5 seeds, the authors' schedule
-    python benchmarks/svsl_obstacle.py --additions 27 --iterations 250   # more, shorter phases
+    python benchmarks/svsl_obstacle.py                      # 5 seeds, 27 additions × 250 iterations
+    python benchmarks/svsl_obstacle.py --additions 20 --iterations 350 --set start_candidates=0
+                                                            # the authors' schedule and start
     python benchmarks/svsl_obstacle.py --seeds 1 --additions 3 --iterations 100   # a short run
-    python benchmarks/svsl_obstacle.py --set start_candidates=0   # any other SVSLParams field
+    python benchmarks/svsl_obstacle.py --set start_candidates=1000   # any other SVSLParams field
     python benchmarks/svsl_obstacle.py --update-times       # update time per phase beside LaDiPS
 
 One seed after another in this process, BLAS on one thread (run it under ``taskset -c N`` to keep
-it on one core). A run is SVSL with the authors' settings (``SVSLParams()``) but for the number of
-component additions (``--additions``, default 20: about 760k rollouts, as issue 17's comparison of
-the authors' code) and the iterations per component (``--iterations``, default the authors' 350;
-with 250, 27 additions fit the same budget: the authors' code's own default of 250). Every ``--test-every`` iterations and at the end the policy plays 1,000 targets
-uniform in the box (``PlanarObstacle.test_performance``; test rollouts are not counted). The bar of
-issue 17: at ≤ 800k rollouts, median over 5 seeds, success ≥ 25 % and mean test reward ≥ −1.1, in
-at most 90 s on one core for the whole run.
+it on one core). A run is SVSL with the default settings (``SVSLParams()``: the authors' but for
+``start_candidates``, docs/algorithms.md §11.6.1) but for the number of component additions
+(``--additions``, default 27) and the iterations per component (``--iterations``, default 250, the
+authors' code's own default; the authors' reacher script has 350, and 20 additions × 350 is the
+budget of issue 17's comparison of the authors' code, about 760k rollouts; 27 × 250 fits the same
+budget). ``--set NAME=VALUE`` overrides other fields. Every ``--test-every`` iterations and at the
+end the policy plays 1,000 targets uniform in the box (``PlanarObstacle.test_performance``; test
+rollouts are not counted). The bar of issue 17: at ≤ 800k rollouts, median over 5 seeds, success
+≥ 25 % and mean test reward ≥ −1.1, in at most 90 s on one core for the whole run (process time is
+printed beside wall time: on a shared machine it is the one that measures the run).
 
 ``--update-times`` times each SVSL step (context, expert, weight) on the data sizes of a run and a
 LaDiPS update on a batch of the same size (N_buf samples per component, K components).
@@ -168,9 +172,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--additions", type=int, default=20)
-    parser.add_argument("--iterations", type=int, default=350, help="iterations per component")
-    parser.add_argument("--test-every", type=int, default=350)
+    parser.add_argument("--additions", type=int, default=27)
+    parser.add_argument("--iterations", type=int, default=250, help="iterations per component")
+    parser.add_argument("--test-every", type=int, default=2000)
     parser.add_argument("--weight-iterations", type=int, default=100)
     parser.add_argument(
         "--set",

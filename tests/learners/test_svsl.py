@@ -30,7 +30,7 @@ def random_model(rng, K=2, d=3, dc=1):
     )
 
 
-def start_for(policy, bounds=None):
+def start_for(policy, bounds=1.0):
     d, dc = policy.dim_theta, policy.dim_context
     return ComponentStart(
         expert_A=np.zeros((d, dc + 1)),
@@ -374,7 +374,8 @@ def test_an_added_component_starts_where_the_model_covers_the_box_worst():
     expect = start.draw_uncovered(before, 50, rng2)
     np.testing.assert_array_equal(learner.policy.context_mean[-1], expect.context_mean[0])
     with pytest.raises(ValueError, match="start_candidates > 0 needs a start with context_bounds"):
-        SVSL(policy, n_additions=1, start=start_for(policy), start_candidates=5)
+        SVSL(policy, n_additions=1, start=start_for(policy, bounds=None), start_candidates=5)
+    SVSL(policy, n_additions=1, start=start_for(policy, bounds=None), start_candidates=0)
     with pytest.raises(ValueError, match="start_candidates must be an integer"):
         SVSL(policy, n_additions=1, start=start, start_candidates=2.5)
 
@@ -423,9 +424,9 @@ def test_svsl_learns_the_obstacle_reacher_short():
 def test_svsl_learns_the_obstacle_reacher():
     """Issue 17's bar (success ≥ 25 %, mean test reward ≥ −1.1 at ≤ 800k rollouts) on one seed,
     with 27 additions of 250 iterations each (the authors' run script: 20 of 350 within this
-    budget). Seed 0 reaches 767,032 rollouts, K = 24 and, on the benchmark's test targets, −0.946
-    to −0.958 and 25.4–25.9 %: near the bar, which the median over 5 seeds misses (23.9 %,
-    benchmarks/svsl_obstacle.py; the numbers are in the design notes)."""
+    budget) and the default start (start_candidates = 1000). Seed 0 reaches 769,748 rollouts,
+    K = 27 and, on the benchmark's test targets, −0.890 and 30.6 %; the median over 5 seeds is
+    −0.913 and 27.0 % (benchmarks/svsl_obstacle.py; the numbers are in the design notes)."""
     perf, rollouts = learn_obstacle(additions=27, iterations=250)
     assert rollouts <= 800_000
     assert perf["success"] >= 0.25 and perf["reward"] >= -1.1

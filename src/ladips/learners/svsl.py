@@ -97,7 +97,8 @@ _COUNT = Range(0.0)
 @dataclass(frozen=True)
 class SVSLParams(HyperParameters):
     """Hyper-parameters of :class:`SVSL`; defaults are the authors' settings of the obstacle
-    reacher (docs/algorithms.md §11.9)."""
+    reacher (docs/algorithms.md §11.9) but for ``start_candidates`` (1000: a new component starts
+    where the model covers the box worst, §11.6.1; 0 is the authors' random start)."""
 
     alpha: float = param(1e-4, "α, weight of the experts' entropy and of log π̃(o|c,θ)", Range(0.0))
     beta: float = param(
@@ -120,7 +121,7 @@ class SVSLParams(HyperParameters):
     )
     weight_iterations: float = param(100, "T_w, weight steps at the end", _COUNT)
     start_candidates: float = param(
-        0,
+        1000,
         "0: an added component's context mean drawn by start.draw (the authors'); M ≥ 1: the "
         "least covered of M candidates uniform in start.context_bounds (§11.6.1)",
         _COUNT,
