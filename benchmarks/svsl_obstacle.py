@@ -15,7 +15,8 @@ authors' code's own default; the authors' reacher script has 350, and 20 additio
 budget of issue 17's comparison of the authors' code, about 760k rollouts; 27 × 250 fits the same
 budget). ``--set NAME=VALUE`` overrides other fields. Every ``--test-every`` iterations and at the
 end the policy plays 1,000 targets uniform in the box (``PlanarObstacle.test_performance``; test
-rollouts are not counted). The bar of issue 17: at ≤ 800k rollouts, median over 5 seeds, success
+rollouts are not counted; the final test draws from its own stream, so its targets do not depend on
+``--test-every``). The bar of issue 17: at ≤ 800k rollouts, median over 5 seeds, success
 ≥ 25 % and mean test reward ≥ −1.1, in at most 90 s on one core for the whole run (process time is
 printed beside wall time: on a shared machine it is the one that measures the run).
 
@@ -65,7 +66,7 @@ def run(
     """One SVSL run; prints a line per test; saves the final model in ``save`` (a directory)."""
     task = PlanarObstacle()
     rng = np.random.default_rng(seed)
-    test_rng = np.random.default_rng([seed, 1])
+    curve_rng = np.random.default_rng([seed, 2])  # the tests along the run
     learner = SVSL(
         task.initial_local_experts(1, rng),
         start=task.component_start,
@@ -85,6 +86,8 @@ def run(
         rollouts += metrics["n_rollouts"]
         i = metrics["iteration"]
         if (i + 1) % test_every == 0 or learner.done:
+            # the final test on its own stream: the same targets whatever --test-every is
+            test_rng = np.random.default_rng([seed, 1]) if learner.done else curve_rng
             perf = task.test_performance(learner.policy, test_rng)
             print(
                 f"  seed {seed} it {i + 1:5d} {metrics['phase']:10s} K {metrics['K']:2d} "
