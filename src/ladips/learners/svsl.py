@@ -77,6 +77,7 @@ from ..policy.mixture import gaussian_log_density
 from .base import _BLAS, NONFINITE_CHOICES
 from .bonus import BonusProblem, clip_covariance, more_step
 from .categorical import categorical_step
+from .curriculum import SampleBuffer, check_curriculum_task
 from .params import POSITIVE, HyperParameters, Range, param
 from .subpolicy import MIN_ESS
 from .svsl_weights import weight_phase_data, weight_rewards
@@ -168,47 +169,7 @@ def sample_sizes(dim_context: int, dim_theta: int, params: SVSLParams) -> tuple[
     return n_buffer, int(g * n_context) + int(g * n_buffer)
 
 
-def check_curriculum_task(task: object, policy: LocalExpertsPolicy) -> np.ndarray:
-    """The box of contexts ``task`` accepts, ``context_bounds`` (2, dc), or a ``ValueError``.
-
-    A learner that chooses its training contexts needs the task to say which contexts it accepts.
-    """
-    bounds = getattr(task, "context_bounds", None)
-    if bounds is None:
-        raise ValueError(
-            f"task {type(task).__name__} does not declare the contexts it accepts "
-            "(context_bounds), so a learner that chooses its training contexts (SVSL) cannot run "
-            "on it; use a learner that takes the task's contexts (LaDiPS, HiREPS, ContextualMORE)"
-        )
-    return check_array(bounds, "task.context_bounds", (2, policy.dim_context))
-
-
-# ============================================================================ the steps
-
-
 # ============================================================================ the learner
-
-
-@dataclass
-class _Buffer:
-    """A component's newest samples (contexts (n, dc), thetas (n, dθ), rewards (n,))."""
-
-    contexts: np.ndarray
-    thetas: np.ndarray
-    rewards: np.ndarray
-
-    @classmethod
-    def empty(cls, dc: int, d: int) -> _Buffer:
-        return cls(np.empty((0, dc)), np.empty((0, d)), np.empty(0))
-
-    @property
-    def n(self) -> int:
-        return self.rewards.shape[0]
-
-    def push(self, c: np.ndarray, t: np.ndarray, r: np.ndarray, capacity: int) -> None:
-        self.contexts = np.concatenate([self.contexts, c])[-capacity:]
-        self.thetas = np.concatenate([self.thetas, t])[-capacity:]
-        self.rewards = np.concatenate([self.rewards, r])[-capacity:]
 
 
 class SVSL:
@@ -269,7 +230,7 @@ class SVSL:
         K, dc, d = policy.n_components, policy.dim_context, policy.dim_theta
         self._n_buffer, self._n_later = sample_sizes(dc, d, p)
         self._min_ess = MIN_ESS if p.min_ess is None else p.min_ess
-        self._buffers = [_Buffer.empty(dc, d) for _ in range(K)]
+        self._buffers = [SampleBuffer.empty(dc, d) for _ in range(K)]
         self._warm = {"expert": np.ones((K, 2)), "context": np.ones((K, 2))}
         self._newest = np.arange(K)  # the components trained every iteration of this phase
         self.iteration = 0
@@ -421,7 +382,7 @@ class SVSL:
             )
             self._policy = self._policy.append(added)  # π(o) uniform
             p = self._policy
-            self._buffers.append(_Buffer.empty(p.dim_context, p.dim_theta))
+            self._buffers.append(SampleBuffer.empty(p.dim_context, p.dim_theta))
             for key in self._warm:
                 self._warm[key] = np.concatenate([self._warm[key], np.ones((1, 2))])
             self._newest = np.array([p.n_components - 1])
