@@ -53,7 +53,8 @@ per iteration, drawn before both steps (the authors draw the expert step's after
 from π(c|o) moved by a KL of at most 0.001); the reward models are ladips's
 (:func:`~ladips.learners.subpolicy.fit_quadratic_model`: per-column standardisation, the quadratic
 part projected to be negative semi-definite) and the duals its solvers; the bounds are checked on
-every returned distribution; probabilities are kept in log space (no floor at 1e-20).
+every returned distribution; probabilities are kept in log space (no floor at 1e-20); by default a
+new component starts where the model covers the box worst (``start_candidates``, §11.6.1).
 
 **Curriculum interface.** The learner chooses its training contexts: :meth:`SVSL.ask` returns
 (contexts, thetas) of the size its schedule needs, :meth:`SVSL.tell` takes their rewards. A task's
