@@ -1,18 +1,24 @@
 """SVSL on the planar obstacle reacher: test reward, success, K and time over a run, per seed.
 
-    python benchmarks/svsl_obstacle.py                      # 5 seeds, the authors' schedule
-    python benchmarks/svsl_obstacle.py --additions 27 --iterations 250   # more, shorter phases
+    python benchmarks/svsl_obstacle.py                      # 5 seeds, 27 additions × 250 iterations
+    python benchmarks/svsl_obstacle.py --additions 20 --iterations 350 --set start_candidates=0
+                                                            # the authors' schedule and start
     python benchmarks/svsl_obstacle.py --seeds 1 --additions 3 --iterations 100   # a short run
+    python benchmarks/svsl_obstacle.py --set start_candidates=1000   # any other SVSLParams field
     python benchmarks/svsl_obstacle.py --update-times       # update time per phase beside LaDiPS
 
 One seed after another in this process, BLAS on one thread (run it under ``taskset -c N`` to keep
-it on one core). A run is SVSL with the authors' settings (``SVSLParams()``) but for the number of
-component additions (``--additions``, default 20: about 760k rollouts, as issue 17's comparison of
-the authors' code) and the iterations per component (``--iterations``, default the authors' 350;
-with 250, 27 additions fit the same budget: the authors' code's own default of 250). Every ``--test-every`` iterations and at the end the policy plays 1,000 targets
-uniform in the box (``PlanarObstacle.test_performance``; test rollouts are not counted). The bar of
-issue 17: at ≤ 800k rollouts, median over 5 seeds, success ≥ 25 % and mean test reward ≥ −1.1, in
-at most 90 s on one core for the whole run.
+it on one core). A run is SVSL with the default settings (``SVSLParams()``: the authors' but for
+``start_candidates``, docs/algorithms.md §11.6.1) but for the number of component additions
+(``--additions``, default 27) and the iterations per component (``--iterations``, default 250, the
+authors' code's own default; the authors' reacher script has 350, and 20 additions × 350 is the
+budget of issue 17's comparison of the authors' code, about 760k rollouts; 27 × 250 fits the same
+budget). ``--set NAME=VALUE`` overrides other fields. Every ``--test-every`` iterations and at the
+end the policy plays 1,000 targets uniform in the box (``PlanarObstacle.test_performance``; test
+rollouts are not counted; the final test draws from its own stream, so its targets do not depend on
+``--test-every``). The bar of issue 17: at ≤ 800k rollouts, median over 5 seeds, success
+≥ 25 % and mean test reward ≥ −1.1, in at most 90 s on one core for the whole run (process time is
+printed beside wall time: on a shared machine it is the one that measures the run).
 
 ``--update-times`` times each SVSL step (context, expert, weight) on the data sizes of a run and a
 LaDiPS update on a batch of the same size (N_buf samples per component, K components).
@@ -55,17 +61,19 @@ def run(
     test_every: int,
     save: str | None = None,
     weight_iterations: int = 100,
+    overrides: dict[str, float] | None = None,
 ) -> dict[str, float]:
     """One SVSL run; prints a line per test; saves the final model in ``save`` (a directory)."""
     task = PlanarObstacle()
     rng = np.random.default_rng(seed)
-    test_rng = np.random.default_rng([seed, 1])
+    curve_rng = np.random.default_rng([seed, 2])  # the tests along the run
     learner = SVSL(
         task.initial_local_experts(1, rng),
         start=task.component_start,
         n_additions=additions,
         iterations_per_component=iterations,
         weight_iterations=weight_iterations,
+        **(overrides or {}),
     )
     rollouts, wall0, cpu0 = 0, time.perf_counter(), time.process_time()
     update_cpu = 0.0
@@ -78,6 +86,8 @@ def run(
         rollouts += metrics["n_rollouts"]
         i = metrics["iteration"]
         if (i + 1) % test_every == 0 or learner.done:
+            # the final test on its own stream: the same targets whatever --test-every is
+            test_rng = np.random.default_rng([seed, 1]) if learner.done else curve_rng
             perf = task.test_performance(learner.policy, test_rng)
             print(
                 f"  seed {seed} it {i + 1:5d} {metrics['phase']:10s} K {metrics['K']:2d} "
@@ -165,10 +175,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--additions", type=int, default=20)
-    parser.add_argument("--iterations", type=int, default=350, help="iterations per component")
-    parser.add_argument("--test-every", type=int, default=350)
+    parser.add_argument("--additions", type=int, default=27)
+    parser.add_argument("--iterations", type=int, default=250, help="iterations per component")
+    parser.add_argument("--test-every", type=int, default=2000)
     parser.add_argument("--weight-iterations", type=int, default=100)
+    parser.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="other SVSLParams fields, e.g. --set start_candidates=100 beta=2",
+    )
     parser.add_argument("--update-times", action="store_true")
     parser.add_argument("--save", help="directory for the final models (svsl_obstacle_seed<N>.npz)")
     args = parser.parse_args()
@@ -177,6 +194,8 @@ def main() -> None:
     if args.update_times:
         update_times()
         return
+    overrides = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    print("overrides:", overrides or "none")
     results = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         res = run(
@@ -186,6 +205,7 @@ def main() -> None:
             args.test_every,
             args.save,
             args.weight_iterations,
+            overrides,
         )
         results.append(res)
         print(

@@ -148,10 +148,13 @@ def test_the_svsl_obstacle_comparison_of_issue_17():
 
     assert "svsl-obstacle" in paper_tasks() and paper_task("svsl-obstacle") == "obstacle"
     configs = dict(paper_configs("svsl-obstacle"))
-    assert sorted(configs) == ["hireps", "ladips", "more", "svsl"]
-    svsl = configs["svsl"]
-    assert (svsl.algorithm, svsl.components, svsl.params["n_additions"]) == ("svsl", 1, 20)
-    assert svsl.iterations == 21 * 350 + 100 and svsl.eval_every == 250
+    assert sorted(configs) == ["hireps", "ladips", "more", "svsl", "svsl-authors"]
+    svsl, authors = configs["svsl"], configs["svsl-authors"]
+    assert (svsl.algorithm, svsl.components, svsl.params["n_additions"]) == ("svsl", 1, 27)
+    assert svsl.iterations == 28 * 250 + 100 and svsl.eval_every == 250
+    assert svsl.params["start_candidates"] == 1000
+    assert (authors.params["n_additions"], authors.params["start_candidates"]) == (20, 0)
+    assert authors.iterations == 21 * 350 + 100
     for name in ("ladips", "hireps", "more"):
         c = configs[name]
         assert (c.iterations, c.samples, c.trials) == (1550, 500, 5)  # 775k rollouts

@@ -11,14 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ladips.learners import check_core_metrics
-from ladips.learners.svsl import (
-    SVSL,
-    SVSLParams,
-    categorical_step,
-    check_curriculum_task,
-    more_step,
-    sample_sizes,
-)
+from ladips.learners.svsl import SVSL, SVSLParams, check_curriculum_task, sample_sizes
 from ladips.policy.local_experts import ComponentStart, LocalExpertsPolicy
 from ladips.tasks.obstacle import PlanarObstacle
 from ladips.tasks.toy import ContextualQuadratic
@@ -37,7 +30,7 @@ def random_model(rng, K=2, d=3, dc=1):
     )
 
 
-def start_for(policy):
+def start_for(policy, bounds=1.0):
     d, dc = policy.dim_theta, policy.dim_context
     return ComponentStart(
         expert_A=np.zeros((d, dc + 1)),
@@ -45,6 +38,7 @@ def start_for(policy):
         context_mean_loc=np.zeros(dc),
         context_mean_std=np.ones(dc),
         context_cov=0.3 * np.eye(dc),
+        context_bounds=None if bounds is None else np.array([[-bounds] * dc, [bounds] * dc]),
     )
 
 
@@ -119,25 +113,44 @@ def check_step(learner, old, metrics):
 # ----------------------------------------------------------------------------- the steps
 
 
-@settings(max_examples=12)
+@settings(max_examples=16, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
     kind=st.sampled_from(["quadratic", "multimodal", "box", "constant"]),
     log_scale=st.sampled_from([-6, 0, 6]),
     K=st.integers(1, 3),
     dc=st.integers(1, 2),
+    bounds=st.sampled_from(
+        # (ε_θ, ε_c, ε_o, γ, γ_o, α, β): the authors' and tighter / looser ones
+        [
+            (0.01, 0.001, 0.01, 0.99, 0.99, 1e-4, 1.0),
+            (0.1, 0.05, 0.2, 0.9, 0.5, 0.0, 0.0),
+            (1e-3, 1e-4, 1e-3, 0.999, 0.999, 0.5, 2.0),
+        ]
+    ),
+    start_candidates=st.sampled_from([0, 20]),
 )
-def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc):
+def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc, bounds, start_candidates):
     rng = np.random.default_rng(seed)
     policy = random_model(rng, K=K, d=3, dc=dc)
+    eps_theta, eps_c, eps_o, keep, keep_o, alpha, beta = bounds
     learner = SVSL(
         policy,
         n_additions=1,
         iterations_per_component=3,
         fine_tune_every=2,
         weight_iterations=2,
-        start=start_for(policy),
+        start=start_for(policy, bounds=1.0),
         context_std_max=0.5,  # the clipping, and its check, come into play
+        expert_kl=eps_theta,
+        context_kl=eps_c,
+        weight_kl=eps_o,
+        entropy_keep=keep,
+        weight_entropy_keep=keep_o,
+        alpha=alpha,
+        beta=beta,
+        start_candidates=start_candidates,
+        remove_threshold=0.0,  # the last step's removal would renumber the components
     )
     while not learner.done:
         contexts, thetas = learner.ask(rng)
@@ -146,49 +159,6 @@ def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc):
             contexts, thetas, rewards_of(kind, contexts, thetas, 10.0**log_scale)
         )
         check_step(learner, before, metrics)
-
-
-def test_more_step_with_an_entropy_bonus_maximises_reward_plus_bonus_entropy():
-    # max E[−a θ²] + b H over N(m, s²): s² = b / (2a), m = 0 (no binding KL bound)
-    rng = np.random.default_rng(0)
-    a, b = 3.0, 0.6
-    theta = rng.normal(0.3, 1.0, (400, 1))
-    result = more_step(
-        np.array([[0.3]]),
-        np.eye(1),
-        theta,
-        -a * theta[:, 0] ** 2,
-        np.ones((400, 1)),
-        kl_bound=100.0,
-        entropy_bound=-50.0,
-        bonus=b,
-        ridge=1e-10,
-        tol=1e-3,
-        warm=np.ones(2),
-    )
-    assert result is not None
-    (mean, cov), (eta, _) = result
-    assert cov[0, 0] == pytest.approx(b / (2 * a), rel=1e-6)
-    assert mean[0, 0] == pytest.approx(0.0, abs=1e-6)
-    assert eta < 1e-6
-
-
-@given(seed=st.integers(0, 2**31 - 1), K=st.integers(2, 6), bonus=st.sampled_from([0.0, 1.0]))
-def test_categorical_step_respects_its_bounds_and_improves(seed, K, bonus):
-    rng = np.random.default_rng(seed)
-    log_q = np.log(rng.dirichlet(np.ones(K)))
-    r = 3.0 * rng.standard_normal(K)
-    q = np.exp(log_q)
-    h_q = -(q @ log_q)
-    log_p = categorical_step(
-        log_q, r, kl_bound=0.01, entropy_bound=0.99 * h_q, bonus=bonus, tol=TOL
-    )
-    assert log_p is not None
-    p = np.exp(log_p)
-    assert p.sum() == pytest.approx(1.0)
-    assert p @ (log_p - log_q) <= 0.01 * (1 + TOL)
-    assert -(p @ log_p) >= 0.99 * h_q - TOL
-    assert p @ r - bonus * (p @ log_p) >= q @ r - bonus * (q @ log_q) - 1e-9
 
 
 # ----------------------------------------------------------------------------- the schedule
@@ -286,9 +256,10 @@ def test_same_seed_gives_the_same_model_and_the_arguments_are_not_modified():
 
 
 def test_failed_steps_keep_the_old_distributions_and_are_reported(monkeypatch):
+    import ladips.learners.bonus as bonus
     import ladips.learners.svsl as svsl
 
-    monkeypatch.setattr(svsl, "solve_subpolicy", lambda pb, warm, tol: None)
+    monkeypatch.setattr(bonus, "solve_subpolicy", lambda pb, warm, tol: None)
     monkeypatch.setattr(svsl, "categorical_step", lambda *args, **kwargs: None)
     rng = np.random.default_rng(6)
     policy = random_model(rng, K=2, d=3, dc=1)
@@ -386,6 +357,29 @@ def test_bad_arguments_name_themselves():
         learner.tell(contexts, thetas, bad)
 
 
+def test_an_added_component_starts_where_the_model_covers_the_box_worst():
+    rng = np.random.default_rng(2)
+    policy = random_model(rng, K=1, d=3, dc=2)
+    start = start_for(policy, bounds=2.0)
+    learner = SVSL(
+        policy, n_additions=1, iterations_per_component=2, start=start, start_candidates=50
+    )
+    for _ in range(2):
+        contexts, thetas = learner.ask(rng)
+        learner.tell(contexts, thetas, -np.sum(thetas**2, axis=1))
+    before, state = learner.policy, pickle.dumps(rng.bit_generator.state)
+    learner.ask(rng)  # the addition
+    rng2 = np.random.default_rng(0)
+    rng2.bit_generator.state = pickle.loads(state)
+    expect = start.draw_uncovered(before, 50, rng2)
+    np.testing.assert_array_equal(learner.policy.context_mean[-1], expect.context_mean[0])
+    with pytest.raises(ValueError, match="start_candidates > 0 needs a start with context_bounds"):
+        SVSL(policy, n_additions=1, start=start_for(policy, bounds=None), start_candidates=5)
+    SVSL(policy, n_additions=1, start=start_for(policy, bounds=None), start_candidates=0)
+    with pytest.raises(ValueError, match="start_candidates must be an integer"):
+        SVSL(policy, n_additions=1, start=start, start_candidates=2.5)
+
+
 def test_non_finite_rewards_can_be_dropped():
     rng = np.random.default_rng(0)
     learner = SVSL(random_model(rng, K=1), n_additions=0, nonfinite="drop")
@@ -430,9 +424,9 @@ def test_svsl_learns_the_obstacle_reacher_short():
 def test_svsl_learns_the_obstacle_reacher():
     """Issue 17's bar (success ≥ 25 %, mean test reward ≥ −1.1 at ≤ 800k rollouts) on one seed,
     with 27 additions of 250 iterations each (the authors' run script: 20 of 350 within this
-    budget). Seed 0 reaches 767,032 rollouts, K = 24 and, on the benchmark's test targets, −0.946
-    to −0.958 and 25.4–25.9 %: near the bar, which the median over 5 seeds misses (23.9 %,
-    benchmarks/svsl_obstacle.py; the numbers are in the design notes)."""
+    budget) and the default start (start_candidates = 1000). Seed 0 reaches 769,748 rollouts,
+    K = 27 and, on the benchmark's test targets, −0.890 and 30.6 %; the median over 5 seeds is
+    −0.913 and 27.0 % (benchmarks/svsl_obstacle.py; the numbers are in the design notes)."""
     perf, rollouts = learn_obstacle(additions=27, iterations=250)
     assert rollouts <= 800_000
     assert perf["success"] >= 0.25 and perf["reward"] >= -1.1

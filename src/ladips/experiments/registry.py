@@ -688,9 +688,22 @@ def _register_obstacle() -> None:
         budget={"components": 10, "iterations": 1550, "samples": 500, "trials": 5},
         paper_name="svsl-obstacle",
         paper=(
-            (  # the authors' settings but 20 of their 60 additions: ≈ 760k rollouts
+            (  # 27 additions × 250 iterations (the authors' code's default phase length) and the
+                # least covered start (start_candidates = 1000, the default): 769,748 rollouts
                 "svsl",
-                {"algorithm": "svsl", "params": {"n_additions": 20}, "label": "SVSL"},
+                {
+                    "algorithm": "svsl",
+                    "params": {"n_additions": 27, "iterations_per_component": 250},
+                    "label": "SVSL",
+                },
+            ),
+            (  # the authors' settings, random starts, 20 of their 60 additions: ≈ 755k rollouts
+                "svsl-authors",
+                {
+                    "algorithm": "svsl",
+                    "params": {"n_additions": 20, "start_candidates": 0},
+                    "label": "SVSL (authors' schedule)",
+                },
             ),
             (  # the best of a sweep (issue 17)
                 "ladips",

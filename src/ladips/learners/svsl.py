@@ -16,18 +16,23 @@ posteriors, recomputed from the buffered samples before every step:
   E_c KL(π(θ|c, o) ‖ q) ≤ ε_θ, H ≥ H₀ + γ (H(q) − H₀);
 * **weight step** (§11.5): π(o) ∝ q(o)^{η/(η+ω+β)} exp(r_o/(η+ω+β)), KL(π(o) ‖ q(o)) ≤ ε_o and
   H(π(o)) ≥ γ_o H(q(o)), r_o the mean over o's buffer of r̃_i − V(c_i) plus β H(π(c|o)), with V
-  a Nadaraya–Watson baseline of the task rewards (:func:`categorical_step`).
+  a Nadaraya–Watson baseline of the task rewards (:func:`~ladips.learners.categorical.categorical_step`
+  on the targets of :mod:`ladips.learners.svsl_weights`).
 
 A fixed entropy bonus b (α or β, divided by the standard deviation of the step's targets, since the
 reward models are standardised) enters the sub-policy dual as a floor on its entropy multiplier:
 max E[r] + b H s.t. KL ≤ ε, H ≥ β′ has the dual of the step without bonus with ω + b in place of ω
-and ω ≥ 0, so the closed form is τ = η + ω + b (:class:`BonusProblem`).
+and ω ≥ 0, so the closed form is τ = η + ω + b (:class:`~ladips.learners.bonus.BonusProblem`;
+both MORE steps are :func:`~ladips.learners.bonus.more_step`, the clipping
+:func:`~ladips.learners.bonus.clip_covariance`).
 
 **The schedule** (§11.6, :class:`SVSLParams`): phase 0 trains the initial components, then each
 of ``n_additions`` phases first deletes the newest component if the mean reward of its buffer is
 below ``delete_factor`` times the mean of the others' (rewards are negative), then adds a component
-from ``start`` (:class:`~ladips.policy.local_experts.ComponentStart`, a random context mean) and
-makes π(o) uniform. A phase has ``iterations_per_component`` iterations; each updates the contexts
+from ``start`` (:class:`~ladips.policy.local_experts.ComponentStart`) and makes π(o) uniform: with
+``start_candidates`` = 0 its context mean is drawn at random (the authors'), with M ≥ 1 it is the
+one of least model context density π(c) among M targets uniform in the task's box, where the model
+covers the box worst (§11.6.1). A phase has ``iterations_per_component`` iterations; each updates the contexts
 and then the expert of the newest component, and of every component on the iterations that are
 multiples of ``fine_tune_every`` (fine-tuning). Then ``weight_iterations`` weight steps, with
 experts and contexts frozen, on one fresh buffer per component; at the end every component with
@@ -48,7 +53,8 @@ per iteration, drawn before both steps (the authors draw the expert step's after
 from π(c|o) moved by a KL of at most 0.001); the reward models are ladips's
 (:func:`~ladips.learners.subpolicy.fit_quadratic_model`: per-column standardisation, the quadratic
 part projected to be negative semi-definite) and the duals its solvers; the bounds are checked on
-every returned distribution; probabilities are kept in log space (no floor at 1e-20).
+every returned distribution; probabilities are kept in log space (no floor at 1e-20); by default a
+new component starts where the model covers the box worst (``start_candidates``, §11.6.1).
 
 **Curriculum interface.** The learner chooses its training contexts: :meth:`SVSL.ask` returns
 (contexts, thetas) of the size its schedule needs, :meth:`SVSL.tell` takes their rewards. A task's
@@ -69,17 +75,13 @@ from ..policy import linear_features
 from ..policy.features import n_quadratic_features
 from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
 from ..policy.mixture import gaussian_log_density
-from ._dual import DUAL_STARTS, ETA_MAX, minimise_dual
-from ._regression import weighted_moments
 from .base import _BLAS, NONFINITE_CHOICES
+from .bonus import BonusProblem, clip_covariance, more_step
+from .categorical import categorical_step
+from .curriculum import SampleBuffer, check_curriculum_task
 from .params import POSITIVE, HyperParameters, Range, param
-from .subpolicy import (
-    MIN_ESS,
-    SubpolicyProblem,
-    fit_quadratic_model,
-    solve_subpolicy,
-    subpolicy_dual_hessian,
-)
+from .subpolicy import MIN_ESS
+from .svsl_weights import weight_phase_data, weight_rewards
 
 __all__ = [
     "SVSL",
@@ -90,17 +92,15 @@ __all__ = [
     "sample_sizes",
 ]
 
-_LOG_2PI = np.log(2.0 * np.pi)
 _UNIT = Range(0.0, 1.0)
 _COUNT = Range(0.0)
-_KERNEL_SCALE = 0.5
-"""Nadaraya–Watson kernel exp(−‖c − c′‖²/0.5) of the weight step's baseline (the authors')."""
 
 
 @dataclass(frozen=True)
 class SVSLParams(HyperParameters):
     """Hyper-parameters of :class:`SVSL`; defaults are the authors' settings of the obstacle
-    reacher (docs/algorithms.md §11.9)."""
+    reacher (docs/algorithms.md §11.9) but for ``start_candidates`` (1000: a new component starts
+    where the model covers the box worst, §11.6.1; 0 is the authors' random start)."""
 
     alpha: float = param(1e-4, "α, weight of the experts' entropy and of log π̃(o|c,θ)", Range(0.0))
     beta: float = param(
@@ -122,6 +122,12 @@ class SVSLParams(HyperParameters):
         50, "every component is updated on the iterations that are multiples of this", Range(1.0)
     )
     weight_iterations: float = param(100, "T_w, weight steps at the end", _COUNT)
+    start_candidates: float = param(
+        1000,
+        "0: an added component's context mean drawn by start.draw (the authors'); M ≥ 1: the "
+        "least covered of M candidates uniform in start.context_bounds (§11.6.1)",
+        _COUNT,
+    )
     delete_factor: float = param(
         5.0,
         "delete the newest component if its mean reward < this × the others' (0: never)",
@@ -149,6 +155,7 @@ class SVSLParams(HyperParameters):
 
 _INTEGER_PARAMS = (
     "n_additions",
+    "start_candidates",
     "iterations_per_component",
     "fine_tune_every",
     "weight_iterations",
@@ -163,164 +170,7 @@ def sample_sizes(dim_context: int, dim_theta: int, params: SVSLParams) -> tuple[
     return n_buffer, int(g * n_context) + int(g * n_buffer)
 
 
-def check_curriculum_task(task: object, policy: LocalExpertsPolicy) -> np.ndarray:
-    """The box of contexts ``task`` accepts, ``context_bounds`` (2, dc), or a ``ValueError``.
-
-    A learner that chooses its training contexts needs the task to say which contexts it accepts.
-    """
-    bounds = getattr(task, "context_bounds", None)
-    if bounds is None:
-        raise ValueError(
-            f"task {type(task).__name__} does not declare the contexts it accepts "
-            "(context_bounds), so a learner that chooses its training contexts (SVSL) cannot run "
-            "on it; use a learner that takes the task's contexts (LaDiPS, HiREPS, ContextualMORE)"
-        )
-    return check_array(bounds, "task.context_bounds", (2, policy.dim_context))
-
-
-# ============================================================================ the steps
-
-
-@dataclass(frozen=True)
-class BonusProblem(SubpolicyProblem):
-    """The sub-policy dual of max E[r] + b H(π) s.t. KL ≤ ξ, H ≥ β: ω ≥ b (docs/algorithms.md §11.3).
-
-    ``bonus`` b is in standardised reward units. The reduced dual's ω*(η) = max(τ − η, b); the
-    two-variable fallback of :func:`solve_subpolicy` searches ω ≥ 0, and its result is accepted
-    by the same bound check.
-    """
-
-    bonus: float = 0.0
-
-    def omega_star(self, logdet_F: float, eta: float) -> float:
-        return max(super().omega_star(logdet_F, eta), self.bonus)
-
-    def reduced_slope(self, eta: float) -> tuple[float, float, float]:
-        """As :meth:`SubpolicyProblem.reduced_slope`, the curvature that of ω fixed where ω*(η)
-        is at its floor b (there ∂ω*/∂η = 0)."""
-        fac = self.factor(eta)
-        if fac is None:
-            return np.inf, np.nan, 0.0
-        omega = self.omega_star(fac[1], eta)
-        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac)
-        curvature = H[0, 0] - H[0, 1] ** 2 / H[1, 1] if omega > self.bonus else H[0, 0]
-        return float(grad[0]), float(curvature), omega
-
-
-def more_step(
-    mean_map: np.ndarray,
-    chol: np.ndarray,
-    z: np.ndarray,
-    targets: np.ndarray,
-    psi: np.ndarray,
-    *,
-    kl_bound: float,
-    entropy_bound: float,
-    bonus: float,
-    ridge: float,
-    tol: float,
-    warm: np.ndarray,
-) -> tuple[tuple[np.ndarray, np.ndarray], tuple[float, float]] | None:
-    """One MORE step on a Gaussian N(A ψ, L Lᵀ) from samples with uniform weights.
-
-    Parameters
-    ----------
-    mean_map : array, shape (d, p)
-        A; ``z[:, :d]`` are the samples of the Gaussian, ``z[:, d:]`` their contexts.
-    chol : array, shape (d, d)
-    z : array, shape (n, d + dx)
-    targets : array, shape (n,)
-    psi : array, shape (n, p)
-        ψ of the contexts (ones (n, 1) for a Gaussian without context).
-    kl_bound, entropy_bound, bonus, ridge, tol
-        ε, the entropy bound, the entropy bonus (raw reward units), the ridge and the check
-        tolerance.
-    warm : array, shape (2,)
-        The last (η, ω), the first start.
-
-    Returns
-    -------
-    ((A′, Σ′), (η, ω)), or None if the dual has no solution that meets the bounds.
-    """
-    n = targets.shape[0]
-    w = np.full(n, 1.0 / n)
-    model = fit_quadratic_model(z, targets, w, ridge)
-    scale = float(weighted_moments(targets, w)[1])
-    base = SubpolicyProblem.build(mean_map, chol, model, psi.T @ psi / n, kl_bound, entropy_bound)
-    problem = BonusProblem(**vars(base), bonus=bonus / scale)
-    solution = solve_subpolicy(problem, warm, tol)
-    return None if solution is None else (solution[0], solution[1])
-
-
-def _categorical(log_q: np.ndarray, r: np.ndarray, eta: float, tau: float) -> np.ndarray:
-    a = (r + eta * log_q) / tau
-    return a - logsumexp(a)
-
-
-def categorical_step(
-    log_q: np.ndarray,
-    r: np.ndarray,
-    *,
-    kl_bound: float,
-    entropy_bound: float,
-    bonus: float,
-    tol: float,
-) -> np.ndarray | None:
-    r"""max_π Σ π_o r_o + b H(π) s.t. KL(π ‖ q) ≤ ε, H(π) ≥ β′ (docs/algorithms.md §11.5).
-
-    π ∝ q^{η/τ} exp(r/τ), τ = η + ω + b, with (η, ω) ≥ 0 the minimiser of the dual
-    g = η ε − ω β′ + τ log Σ_o exp((r_o + η log q_o)/τ); ∂g/∂η = ε − KL, ∂g/∂ω = H − β′.
-
-    Returns
-    -------
-    log π : array, shape (K,), or None if no start gives a π that meets both bounds.
-    """
-
-    def measures(p: np.ndarray) -> tuple[np.ndarray, float, float]:
-        log_p = _categorical(log_q, r, p[0], p[0] + p[1] + bonus)
-        probs = np.exp(log_p)
-        return log_p, float(probs @ (log_p - log_q)), float(-(probs @ log_p))
-
-    def dual(p: np.ndarray) -> tuple[float, np.ndarray]:
-        tau = p[0] + p[1] + bonus
-        if not tau > 0:
-            return np.inf, np.zeros(2)
-        _, kl, entropy = measures(p)
-        lz = float(logsumexp((r + p[0] * log_q) / tau))
-        g = p[0] * kl_bound - p[1] * entropy_bound + tau * lz
-        return g, np.array([kl_bound - kl, entropy - entropy_bound])
-
-    def accept(p: np.ndarray) -> bool:
-        _, kl, entropy = measures(p)
-        return kl <= kl_bound * (1 + tol) and entropy >= entropy_bound - tol
-
-    found, _, ok = minimise_dual(dual, DUAL_STARTS, [(1e-12, ETA_MAX), (0.0, ETA_MAX)], accept)
-    return measures(found)[0] if ok and found is not None else None
-
-
 # ============================================================================ the learner
-
-
-@dataclass
-class _Buffer:
-    """A component's newest samples (contexts (n, dc), thetas (n, dθ), rewards (n,))."""
-
-    contexts: np.ndarray
-    thetas: np.ndarray
-    rewards: np.ndarray
-
-    @classmethod
-    def empty(cls, dc: int, d: int) -> _Buffer:
-        return cls(np.empty((0, dc)), np.empty((0, d)), np.empty(0))
-
-    @property
-    def n(self) -> int:
-        return self.rewards.shape[0]
-
-    def push(self, c: np.ndarray, t: np.ndarray, r: np.ndarray, capacity: int) -> None:
-        self.contexts = np.concatenate([self.contexts, c])[-capacity:]
-        self.thetas = np.concatenate([self.thetas, t])[-capacity:]
-        self.rewards = np.concatenate([self.rewards, r])[-capacity:]
 
 
 class SVSL:
@@ -381,7 +231,7 @@ class SVSL:
         K, dc, d = policy.n_components, policy.dim_context, policy.dim_theta
         self._n_buffer, self._n_later = sample_sizes(dc, d, p)
         self._min_ess = MIN_ESS if p.min_ess is None else p.min_ess
-        self._buffers = [_Buffer.empty(dc, d) for _ in range(K)]
+        self._buffers = [SampleBuffer.empty(dc, d) for _ in range(K)]
         self._warm = {"expert": np.ones((K, 2)), "context": np.ones((K, 2))}
         self._newest = np.arange(K)  # the components trained every iteration of this phase
         self.iteration = 0
@@ -404,6 +254,11 @@ class SVSL:
                 raise ValueError(
                     "start must be a ComponentStart when n_additions > 0 (e.g. the task's "
                     f"component_start), got {type(start).__name__}"
+                )
+            if p.start_candidates > 0 and start.context_bounds is None:
+                raise ValueError(
+                    "start_candidates > 0 needs a start with context_bounds (the box of the "
+                    "candidate context means)"
                 )
             shape = (policy.dim_theta, policy.dim_context + 1)
             if start.expert_A.shape != shape:
@@ -529,9 +384,13 @@ class SVSL:
                 self._keep(np.arange(self._policy.n_components - 1))
                 self._events["deleted"] += 1
             assert self._start is not None
-            self._policy = self._policy.append(self._start.draw(1, rng))  # π(o) uniform
+            M = int(self._params.start_candidates)
+            added = (
+                self._start.draw_uncovered(self._policy, M, rng) if M else self._start.draw(1, rng)
+            )
+            self._policy = self._policy.append(added)  # π(o) uniform
             p = self._policy
-            self._buffers.append(_Buffer.empty(p.dim_context, p.dim_theta))
+            self._buffers.append(SampleBuffer.empty(p.dim_context, p.dim_theta))
             for key in self._warm:
                 self._warm[key] = np.concatenate([self._warm[key], np.ones((1, 2))])
             self._newest = np.array([p.n_components - 1])
@@ -731,40 +590,21 @@ class SVSL:
                 failed[o] = True
                 continue
             (m_new, S_new), self._warm["context"][o] = result
-            mean[o], cov[o], clipped[o] = (
-                m_new[:, 0],
-                *self._clip(m_new[:, 0], S_new, policy, o, h_context[o]),
+            mean[o] = m_new[:, 0]
+            cov[o], clipped[o] = clip_covariance(
+                mean[o],
+                S_new,
+                (policy.context_mean[o], policy.context_precision[o], policy.logdet_context_cov[o]),
+                std_range=(p.context_std_min, p.context_std_max),
+                kl_bound=p.context_kl,
+                entropy_bound=self._entropy_bound(h_context[o]),
+                tol=p.tol,
             )
         return mean, cov, {"context_failed": failed, "context_clipped": clipped}, gating
 
     def _entropy_bound(self, entropy: float) -> float:
         p = self._params
         return p.entropy_floor + p.entropy_keep * (entropy - p.entropy_floor)
-
-    def _clip(
-        self, m: np.ndarray, S: np.ndarray, old: LocalExpertsPolicy, o: int, h_old: float
-    ) -> tuple[np.ndarray, bool]:
-        """S with eigenvalues clipped to [σ_min², σ_max²] if that still meets both bounds."""
-        p = self._params
-        lam, V = np.linalg.eigh(S)
-        low, high = p.context_std_min**2, p.context_std_max**2
-        if np.all((lam >= low) & (lam <= high)):
-            return S, False
-        S_clip = (V * np.clip(lam, low, high)) @ V.T
-        S_clip = 0.5 * (S_clip + S_clip.T)
-        prec = old.context_precision[o]
-        logdet = float(np.sum(np.log(np.clip(lam, low, high))))
-        diff = m - old.context_mean[o]
-        kl = 0.5 * (
-            np.sum(prec * S_clip)
-            + diff @ prec @ diff
-            - m.shape[0]
-            + old.logdet_context_cov[o]
-            - logdet
-        )
-        entropy = 0.5 * (logdet + m.shape[0] * (_LOG_2PI + 1.0))
-        ok = kl <= p.context_kl * (1 + p.tol) and entropy >= self._entropy_bound(h_old) - p.tol
-        return (S_clip, True) if ok else (S, False)
 
     def _expert_steps(
         self,
@@ -810,8 +650,15 @@ class SVSL:
         p, policy = self._params, self._policy
         data = self._weight_data
         if data is None:
-            data = self._weight_data = self._weight_phase_data(policy)
-        r = self._weight_rewards(policy.log_weights, data)
+            owner = np.repeat(np.arange(policy.n_components), [b.n for b in self._buffers])
+            data = self._weight_data = weight_phase_data(
+                policy,
+                np.concatenate([b.contexts for b in self._buffers]),
+                np.concatenate([b.thetas for b in self._buffers]),
+                np.concatenate([b.rewards for b in self._buffers]),
+                owner,
+            )
+        r = weight_rewards(policy.log_weights, data, alpha=p.alpha, beta=p.beta)
         log_w = categorical_step(
             policy.log_weights,
             r,
@@ -821,56 +668,6 @@ class SVSL:
             tol=p.tol,
         )
         return None if log_w is None else policy.replace(log_weights=log_w)
-
-    def _weight_phase_data(self, policy: LocalExpertsPolicy) -> dict[str, np.ndarray]:
-        """The fixed parts of the weight phase's targets: densities, kernel, start gating."""
-        c = np.concatenate([b.contexts for b in self._buffers])
-        t = np.concatenate([b.thetas for b in self._buffers])
-        owner = np.repeat(np.arange(policy.n_components), [b.n for b in self._buffers])
-        log_context = policy.context_log_probs(c)  # (N, K) log π(c_i|o)
-        norms = np.sum(c * c, axis=1)
-        sq = np.maximum(norms[:, None] + norms[None, :] - 2.0 * (c @ c.T), 0.0)
-        data = {
-            "rewards": np.concatenate([b.rewards for b in self._buffers]),
-            "owner": owner,
-            "log_context": log_context,
-            "log_expert": policy.component_log_probs(c, t),
-            "kernel": np.exp(-sq / _KERNEL_SCALE).astype(np.float32),
-            "context_entropy": policy.context_entropy(),
-            "expert_entropy": policy.component_entropy(),
-        }
-        data["log_gate0"] = self._log_gating(policy.log_weights, data)
-        return data
-
-    @staticmethod
-    def _log_gating(log_weights: np.ndarray, data: dict[str, np.ndarray]) -> np.ndarray:
-        """log π(o_i|c_i) of each sample's own component under the weights ``log_weights``."""
-        joint = log_weights + data["log_context"]
-        rows = np.arange(joint.shape[0])
-        return joint[rows, data["owner"]] - logsumexp(joint, axis=1)
-
-    def _weight_rewards(self, log_weights: np.ndarray, data: dict[str, np.ndarray]) -> np.ndarray:
-        """r_o of the weight step (docs/algorithms.md §11.5), shape (K,)."""
-        p = self._params
-        owner = data["owner"]
-        rows = np.arange(owner.shape[0])
-        log_gate = self._log_gating(log_weights, data)
-        joint = log_weights + data["log_context"] + data["log_expert"]
-        log_resp = joint[rows, owner] - logsumexp(joint, axis=1)
-        w = np.exp(log_gate - data["log_gate0"])
-        sums = data["kernel"] @ np.stack([w * data["rewards"], w], axis=1).astype(np.float32)
-        baseline = sums[:, 0].astype(float) / sums[:, 1]
-        targets = (
-            data["rewards"]
-            + p.alpha * log_resp
-            + p.alpha * data["expert_entropy"][owner]
-            + (p.beta - p.alpha) * log_gate
-            - baseline
-        )
-        K = log_weights.shape[0]
-        counts = np.bincount(owner, minlength=K)
-        sums = np.bincount(owner, weights=targets, minlength=K)
-        return sums / np.maximum(counts, 1) + p.beta * data["context_entropy"]
 
     # ------------------------------------------------------------------ metrics
 

@@ -35,8 +35,9 @@ import numpy as np
 from .._io import atomic_write_bytes, npz_bytes
 from .._math import logsumexp
 from .._validation import check_array, check_count, check_rng
+from ._densities import MixtureDensities, draw_components
 from .features import n_quadratic_features
-from .mixture import ACTIVE_THRESHOLD, GaussianMixturePolicy
+from .mixture import GaussianMixturePolicy
 
 __all__ = ["ComponentStart", "LocalExpertsPolicy"]
 
@@ -44,14 +45,6 @@ _FORMAT = "ladips.LocalExpertsPolicy/1"
 _LOG_2PI = np.log(2.0 * np.pi)
 _WEIGHT_TOLERANCE = 1e-9
 """|log Σ_o π(o)| allowed in ``log_weights``."""
-
-
-def _draw_components(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One index per row of ``probs`` (n, K) by inversion of the cumulative sums (as
-    :meth:`GaussianMixturePolicy.sample` draws from its gating: one uniform per row)."""
-    cdf = np.cumsum(probs, axis=1)
-    u = rng.random((probs.shape[0], 1)) * cdf[:, -1:]
-    return np.minimum((cdf <= u).sum(axis=1), probs.shape[1] - 1).astype(np.intp)
 
 
 def _context_mixture(
@@ -84,7 +77,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-class LocalExpertsPolicy:
+class LocalExpertsPolicy(MixtureDensities):
     """K components, each a Gaussian context distribution π(c|o) and a linear-Gaussian expert.
 
     Parameters
@@ -375,10 +368,6 @@ class LocalExpertsPolicy:
         joint = self._contexts.joint_log_probs(self._no_context(contexts.shape[0]), contexts)
         return joint - logsumexp(joint, axis=1, keepdims=True)
 
-    def gating_probs(self, contexts: np.ndarray) -> np.ndarray:
-        """π(o|c_i), shape (n, K); rows sum to one."""
-        return np.exp(self.gating_log_probs(contexts))
-
     def sample_contexts(
         self,
         n: int,
@@ -413,30 +402,9 @@ class LocalExpertsPolicy:
         """log N(θ_i | μ_o(c_i), Σ_o) for every sample and component, shape (n, K)."""
         return self._experts.component_log_probs(contexts, thetas)
 
-    def joint_log_probs(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """log π(o|c_i) + log π(θ_i|c_i, o), shape (n, K).
-
-        With several groups, ``components`` (n,) is required and entries of components outside
-        sample i's group are −inf (as for :meth:`GaussianMixturePolicy.joint_log_probs`).
-        """
-        joint = self.gating_log_probs(contexts) + self.component_log_probs(contexts, thetas)
-        mask = self._experts.group_mask(components, joint.shape[0])
-        return joint if mask is None else np.where(mask, joint, -np.inf)
-
-    def log_prob(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """log π(θ_i|c_i) = log Σ_o π(o|c_i) π(θ_i|c_i, o), shape (n,)."""
-        return logsumexp(self.joint_log_probs(contexts, thetas, components), axis=1)
-
-    def responsibilities(
-        self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None
-    ) -> np.ndarray:
-        """π(o|c_i, θ_i), shape (n, K); rows sum to one (zero outside sample i's group)."""
-        joint = self.joint_log_probs(contexts, thetas, components)
-        return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+    def group_mask(self, components: np.ndarray | None, n: int) -> np.ndarray | None:
+        """(n, K) bool: expert k shares sample i's group; None with one group (the experts')."""
+        return self._experts.group_mask(components, n)
 
     def sample(
         self,
@@ -460,7 +428,7 @@ class LocalExpertsPolicy:
         """
         rng = check_rng(rng)
         if components is None:
-            components = _draw_components(self.gating_probs(contexts), rng)
+            components = draw_components(self.gating_probs(contexts), rng)
         return self._experts.sample(contexts, rng, components=components)
 
     # ------------------------------------------------------------------ information measures
@@ -497,10 +465,6 @@ class LocalExpertsPolicy:
         """KL(π(o) ‖ π'(o))."""
         self._check_same_shape(other)
         return float(np.sum(self.weights * (self._log_weights - other._log_weights)))
-
-    def active(self, contexts: np.ndarray, threshold: float = ACTIVE_THRESHOLD) -> np.ndarray:
-        """bool (K,): mean gating probability over ``contexts`` ≥ ``threshold``."""
-        return self.gating_probs(contexts).mean(axis=0) >= threshold
 
     def _check_same_shape(self, other: object) -> None:
         if not isinstance(other, LocalExpertsPolicy) or other.A.shape != self.A.shape:
@@ -577,7 +541,10 @@ class ComponentStart:
     """Where SVSL's components start: the initial model and every added component.
 
     A component starts with the expert (``expert_A``, ``expert_cov``) and a context distribution
-    N(m, ``context_cov``) whose mean is drawn m ~ N(``context_mean_loc``, diag(``context_mean_std``²)).
+    N(m, ``context_cov``). :meth:`draw` draws its mean m ~ N(``context_mean_loc``,
+    diag(``context_mean_std``²)) (the authors' rule); :meth:`draw_uncovered` takes the candidate of
+    least model context density π(c) among candidates uniform in ``context_bounds``
+    (docs/algorithms.md §11.6.1).
 
     Attributes
     ----------
@@ -585,6 +552,8 @@ class ComponentStart:
     expert_cov : array, shape (dθ, dθ)
     context_mean_loc, context_mean_std : array, shape (dc,)
     context_cov : array, shape (dc, dc)
+    context_bounds : array, shape (2, dc), optional
+        The box ((low...), (high...)) of :meth:`draw_uncovered`'s candidates (the task's box).
     """
 
     expert_A: np.ndarray
@@ -592,6 +561,7 @@ class ComponentStart:
     context_mean_loc: np.ndarray
     context_mean_std: np.ndarray
     context_cov: np.ndarray
+    context_bounds: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         expert_A = check_array(self.expert_A, "expert_A")
@@ -609,6 +579,11 @@ class ComponentStart:
         }
         if np.any(checked["context_mean_std"] < 0):
             raise ValueError("context_mean_std must be ≥ 0")
+        if self.context_bounds is not None:
+            bounds = check_array(self.context_bounds, "context_bounds", (2, dc))
+            if np.any(bounds[0] > bounds[1]):
+                raise ValueError("context_bounds must be (low, high) with low ≤ high")
+            checked["context_bounds"] = bounds
         try:
             GaussianMixturePolicy(A=expert_A[None], cov=checked["expert_cov"][None])
         except ValueError as err:
@@ -625,6 +600,47 @@ class ComponentStart:
         means = check_rng(rng).normal(
             self.context_mean_loc, self.context_mean_std, size=(K, self.context_mean_loc.shape[0])
         )
+        return self.at(means)
+
+    def draw_uncovered(
+        self, policy: LocalExpertsPolicy, n_candidates: int, rng: np.random.Generator
+    ) -> LocalExpertsPolicy:
+        """One component whose context mean is where ``policy`` covers the box worst.
+
+        Draws ``n_candidates`` contexts uniform in ``context_bounds`` and takes the one of least
+        log π(c) = log Σ_o π(o) π(c|o) under ``policy`` (the first on ties).
+
+        Parameters
+        ----------
+        policy : LocalExpertsPolicy
+            The current model, of the start's dimensions.
+        n_candidates : int
+            M ≥ 1 (M = 1: a context mean uniform in the box).
+        rng : numpy.random.Generator
+
+        Returns
+        -------
+        LocalExpertsPolicy with one component (weight 1).
+        """
+        n_candidates = check_count(n_candidates, "n_candidates")
+        if self.context_bounds is None:
+            raise ValueError(
+                "draw_uncovered needs the start's context_bounds (the box of its candidates)"
+            )
+        if (policy.dim_theta, policy.dim_context + 1) != self.expert_A.shape:
+            raise ValueError(
+                f"policy has dθ = {policy.dim_theta}, dc = {policy.dim_context}; the start "
+                f"expert_A has shape {self.expert_A.shape}"
+            )
+        low, high = self.context_bounds
+        candidates = check_rng(rng).uniform(low, high, size=(n_candidates, low.shape[0]))
+        best = int(np.argmin(policy.context_log_prob(candidates)))
+        return self.at(candidates[best : best + 1])
+
+    def at(self, context_means: np.ndarray) -> LocalExpertsPolicy:
+        """Components started here with the context means ``context_means`` (K, dc), uniform π(o)."""
+        means = check_array(context_means, "context_means", (None, self.context_mean_loc.shape[0]))
+        K = means.shape[0]
         return LocalExpertsPolicy(
             A=np.broadcast_to(self.expert_A, (K, *self.expert_A.shape)),
             cov=np.broadcast_to(self.expert_cov, (K, *self.expert_cov.shape)),

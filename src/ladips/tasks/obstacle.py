@@ -28,13 +28,16 @@ The test distribution is uniform in the box, and a rollout succeeds if the end e
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
 from .._validation import check_array, check_count, check_positive, check_rng
 from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
+from . import obstacle_draw as _draw
 from .protocol import SummaryMetric
 
 __all__ = [
@@ -193,6 +196,7 @@ class PlanarObstacle:
             context_mean_loc=np.mean(self.context_bounds, axis=0),
             context_mean_std=np.array([1.5, 3.0]),
             context_cov=np.eye(self.dim_context),
+            context_bounds=self.context_bounds,
         )
 
     def __repr__(self) -> str:
@@ -334,6 +338,23 @@ class PlanarObstacle:
                 "final K", float(np.size(arrays.get("final_active", []))), ".0f"
             ),
         }
+
+    def draw_figures(
+        self,
+        policy: GaussianMixturePolicy | LocalExpertsPolicy,
+        out: str | os.PathLike,
+        rng: np.random.Generator,
+        *,
+        prefix: str = "",
+        animate: bool = True,
+        title: str = "",
+    ) -> list[Path]:
+        """The obstacles, the target box, each component's region and arm postures
+        (:class:`~ladips.tasks.protocol.DrawsFigures`): see
+        :func:`ladips.tasks.obstacle_draw.draw_figures`."""
+        return _draw.draw_figures(
+            self, policy, out, check_rng(rng), prefix=prefix, animate=animate, title=title
+        )
 
     # ------------------------------------------------------------------ initial policies
 
