@@ -261,7 +261,7 @@ def _task_figures(runs: list[RunResults], out: Path, animate: bool) -> list[Path
     figures: list[Path] = []
     for run in runs:
         figures += task.draw_figures(
-            run.final_mixture(),
+            run.final_policy(),
             out,
             np.random.default_rng(run.config.seed),
             prefix=f"{run.folder.name}_",

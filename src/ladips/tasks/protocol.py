@@ -271,11 +271,16 @@ class Renders(Protocol):
 @runtime_checkable
 class DrawsFigures(Protocol):
     """A task that draws its own pictures of a policy (``ladips reproduce``; table tennis: paper
-    Fig. 3 and a GIF of learned strokes)."""
+    Fig. 3 and a GIF of learned strokes; the obstacle reacher: each component's context region and
+    postures).
+
+    ``policy`` is the learner's own model: a softmax-gated mixture, or SVSL's local mixture of
+    experts (a task that draws only mixtures takes its
+    :meth:`~ladips.policy.local_experts.LocalExpertsPolicy.as_mixture`)."""
 
     def draw_figures(
         self,
-        policy: GaussianMixturePolicy,
+        policy: GaussianMixturePolicy | LocalExpertsPolicy,
         out: str | os.PathLike,
         rng: np.random.Generator,
         *,

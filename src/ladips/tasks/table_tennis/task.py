@@ -59,6 +59,7 @@ from threadpoolctl import threadpool_limits
 
 from ..._validation import check_array, check_count, check_positive, check_rng
 from ...policy import GaussianMixturePolicy
+from ...policy.local_experts import LocalExpertsPolicy
 from .._options import SIMULATORS, Simulator, check_choice, refuse_physics
 from ..dmp import DMP
 from ..protocol import Scene, SummaryMetric
@@ -605,7 +606,7 @@ class TableTennis:
 
     def draw_figures(
         self,
-        policy: GaussianMixturePolicy,
+        policy: GaussianMixturePolicy | LocalExpertsPolicy,
         out: str | os.PathLike,
         rng: np.random.Generator,
         *,
@@ -614,7 +615,10 @@ class TableTennis:
         title: str = "",
     ) -> list[Path]:
         """Paper Fig. 3 and an animation of a policy's strokes, ``title`` naming the policy (e.g.
-        its learner and trial): see :func:`ladips.tasks.table_tennis.draw.draw_figures`."""
+        its learner and trial): see :func:`ladips.tasks.table_tennis.draw.draw_figures` (a local
+        mixture of experts is drawn in its softmax form, ``as_mixture``)."""
+        if isinstance(policy, LocalExpertsPolicy):
+            policy = policy.as_mixture()
         return _draw.draw_figures(
             self, policy, out, check_rng(rng), prefix=prefix, animate=animate, title=title
         )
