@@ -1,15 +1,17 @@
 """SVSL on the planar obstacle reacher: test reward, success, K and time over a run, per seed.
 
     python benchmarks/svsl_obstacle.py                      # 5 seeds, 27 additions × 250 iterations
-    python benchmarks/svsl_obstacle.py --additions 20 --iterations 350 --set start_candidates=0
-                                                            # the authors' schedule and start
+    python benchmarks/svsl_obstacle.py --additions 20 --iterations 350 --set start_candidates=0 beta=1
+                                                            # the authors' settings
     python benchmarks/svsl_obstacle.py --seeds 1 --additions 3 --iterations 100   # a short run
     python benchmarks/svsl_obstacle.py --set start_candidates=1000   # any other SVSLParams field
     python benchmarks/svsl_obstacle.py --update-times       # update time per phase beside LaDiPS
 
 One seed after another in this process, BLAS on one thread (run it under ``taskset -c N`` to keep
-it on one core). A run is SVSL with the default settings (``SVSLParams()``: the authors' but for
-``start_candidates``, docs/algorithms.md §11.6.1) but for the number of component additions
+it on one core). A run is SVSL with the settings the task ``obstacle`` is registered with
+(``SVSLParams()`` — the authors' but for ``start_candidates``, docs/algorithms.md §11.6.1 — and
+β = 0.2 instead of their 1; ``--set beta=1 start_candidates=0`` gives the authors') but for the
+number of component additions
 (``--additions``, default 27) and the iterations per component (``--iterations``, default 250, the
 authors' code's own default; the authors' reacher script has 350, and 20 additions × 350 is the
 budget of issue 17's comparison of the authors' code, about 760k rollouts; 27 × 250 fits the same
@@ -35,6 +37,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ladips.experiments import TASKS
 from ladips.learners import LaDiPS
 from ladips.learners.svsl import SVSL
 from ladips.tasks.obstacle import PlanarObstacle
@@ -194,8 +197,13 @@ def main() -> None:
     if args.update_times:
         update_times()
         return
-    overrides = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
-    print("overrides:", overrides or "none")
+    # the task's registered SVSL settings (beta; the schedule comes from --additions/--iterations)
+    registered = dict(TASKS["obstacle"].params["svsl"])
+    for key in ("n_additions", "iterations_per_component"):
+        registered.pop(key, None)
+    given = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    overrides = {**registered, **given}
+    print("overrides of SVSLParams():", overrides or "none")
     results = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         res = run(

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from ladips.experiments import paper_configs, reproduce
+from ladips.experiments import ExperimentConfig, paper_configs, reproduce
 
 
 def test_the_papers_reaching_configurations():
@@ -152,8 +152,11 @@ def test_the_svsl_obstacle_comparison_of_issue_17():
     svsl, authors = configs["svsl"], configs["svsl-authors"]
     assert (svsl.algorithm, svsl.components, svsl.params["n_additions"]) == ("svsl", 1, 27)
     assert svsl.iterations == 28 * 250 + 100 and svsl.eval_every == 250
-    assert svsl.params["start_candidates"] == 1000
+    assert (svsl.params["start_candidates"], svsl.params["beta"]) == (1000, 0.2)
     assert (authors.params["n_additions"], authors.params["start_candidates"]) == (20, 0)
+    assert (authors.params["beta"], authors.params["iterations_per_component"]) == (1.0, 350)
+    # the task's SVSL defaults are the comparison's: `ladips run obstacle --algo svsl` runs it
+    assert ExperimentConfig(task="obstacle", algorithm="svsl").params == svsl.params
     assert authors.iterations == 21 * 350 + 100
     for name in ("ladips", "hireps", "more"):
         c = configs[name]

@@ -681,28 +681,31 @@ def _register_obstacle() -> None:
 
     # issue 17's comparison on SVSL's obstacle reacher (docs/results.md): ≈ 775k rollouts each
     evaluated = {"eval_every": 50}  # the test performance (1,000 targets) of 31 iterations
+    # SVSL on this task: 27 additions × 250 iterations (the authors' code's default phase length;
+    # 769,748 rollouts), the least covered start (start_candidates = 1000, the default) and a
+    # context entropy bonus β = 0.2 instead of the authors' 1 (docs/design-notes.md, "SVSL: the
+    # context entropy bonus β")
+    svsl = {"n_additions": 27, "iterations_per_component": 250, "beta": 0.2}
     register_task(
         "obstacle",
         tasks.PlanarObstacle,
         options=(),
         budget={"components": 10, "iterations": 1550, "samples": 500, "trials": 5},
+        params={"svsl": svsl},
         paper_name="svsl-obstacle",
         paper=(
-            (  # 27 additions × 250 iterations (the authors' code's default phase length) and the
-                # least covered start (start_candidates = 1000, the default): 769,748 rollouts
-                "svsl",
-                {
-                    "algorithm": "svsl",
-                    "params": {"n_additions": 27, "iterations_per_component": 250},
-                    "label": "SVSL",
-                },
-            ),
+            ("svsl", {"algorithm": "svsl", "params": svsl, "label": "SVSL"}),
             (  # the authors' settings, random starts, 20 of their 60 additions: ≈ 755k rollouts
                 "svsl-authors",
                 {
                     "algorithm": "svsl",
-                    "params": {"n_additions": 20, "start_candidates": 0},
-                    "label": "SVSL (authors' schedule)",
+                    "params": {
+                        "n_additions": 20,
+                        "iterations_per_component": 350,
+                        "beta": 1.0,
+                        "start_candidates": 0,
+                    },
+                    "label": "SVSL (authors' settings)",
                 },
             ),
             (  # the best of a sweep (issue 17)
