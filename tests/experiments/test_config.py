@@ -225,8 +225,11 @@ def test_the_budget_is_resolved_to_plain_integers():
 
 def test_a_learner_that_chooses_contexts_takes_its_length_from_its_schedule():
     config = ExperimentConfig(task="obstacle", algorithm="svsl")
-    # the authors' schedule: 61 phases of 350 iterations and 100 weight steps; K = 1 at the start
-    assert (config.iterations, config.components, config.max_samples) == (61 * 350 + 100, 1, 0)
+    # the task's registered schedule: 28 phases of 250 iterations and 100 weight steps; K = 1 at the
+    # start (SVSLParams' own, the authors': 61 phases of 350)
+    assert (config.iterations, config.components, config.max_samples) == (28 * 250 + 100, 1, 0)
+    authors = ExperimentConfig(task="quadratic", algorithm="svsl")
+    assert authors.params["n_additions"] == 60 and authors.params["beta"] == 1.0
     assert config.display_label == "SVSL"  # its α is not the gating's entropy bound
     short = config.replace(params={"n_additions": 2, "iterations_per_component": 5})
     assert short.iterations == 3 * 5 + 100
