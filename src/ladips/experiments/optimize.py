@@ -32,7 +32,7 @@ from ..learners.base import CurriculumLearner, chooses_contexts
 from ..learners.svsl import check_curriculum_task
 from ..tasks.protocol import Task
 
-__all__ = ["optimize"]
+__all__ = ["learn_once", "optimize"]
 
 
 def _check_count(value: Any, name: str) -> int:
@@ -40,6 +40,57 @@ def _check_count(value: Any, name: str) -> int:
     if int(value) != value:
         raise ValueError(f"{name} must be an integer, got {value!r}")
     return int(value)
+
+
+def learn_once(
+    learner: Learner | CurriculumLearner,
+    task: Task,
+    n_samples: int | None,
+    rngs: tuple[np.random.Generator, np.random.Generator],
+    mark: Callable[[str], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any], int]:
+    """One round of rollouts and the update: the task's ``n_samples`` contexts and the learner's
+    θ for them (a learner that chooses its contexts: the rollouts it asks for; ``n_samples``
+    unused), their rewards, ``tell``.
+
+    Parameters
+    ----------
+    rngs : (Generator, Generator)
+        Drawing the task's contexts and the learner's samples (the same one twice is allowed).
+    mark : callable, optional
+        Called with ``"sampling"``, ``"evaluate"`` and ``"update"`` as each phase ends.
+
+    Returns
+    -------
+    contexts : array, shape (n, dx)
+    rewards : array, shape (n,)
+    metrics : dict
+        What ``tell`` returned.
+    K : int
+        The components the metrics are over (after the ask: a curriculum learner may add one).
+    """
+    context_rng, sampling_rng = rngs
+    if chooses_contexts(learner):
+        asked = cast(CurriculumLearner, learner).ask(sampling_rng, return_components=True)
+        contexts, thetas, components = cast(tuple[np.ndarray, np.ndarray, np.ndarray], asked)
+    else:
+        contexts = task.sample_contexts(cast(int, n_samples), context_rng)
+        thetas, components = cast(Learner, learner).ask(
+            contexts, sampling_rng, return_components=True
+        )
+    if mark is not None:
+        mark("sampling")
+    rewards = task.evaluate(contexts, thetas, components=components)
+    if mark is not None:
+        mark("evaluate")
+    K = learner.policy.n_components
+    if chooses_contexts(learner):
+        metrics = cast(CurriculumLearner, learner).tell(contexts, thetas, rewards)
+    else:
+        metrics = cast(Learner, learner).tell(contexts, thetas, rewards, components)
+    if mark is not None:
+        mark("update")
+    return contexts, rewards, metrics, K
 
 
 def optimize(
@@ -72,6 +123,7 @@ def optimize(
         iteration without rollouts).
     """
     curriculum = chooses_contexts(learner)
+    size: int | None = None
     if curriculum:
         if n_samples is not None:
             raise ValueError(
@@ -79,9 +131,11 @@ def optimize(
                 f"and batch sizes, got {n_samples!r}"
             )
         check_curriculum_task(task, cast(CurriculumLearner, learner).policy)
-        total = None if n_iterations is None else _check_count(n_iterations, "n_iterations")
-        if total is None:
-            total = cast(CurriculumLearner, learner).n_iterations
+        total = (
+            cast(CurriculumLearner, learner).n_iterations
+            if n_iterations is None
+            else _check_count(n_iterations, "n_iterations")
+        )
     else:
         total = _check_count(n_iterations, "n_iterations")
         size = _check_count(n_samples, "n_samples")
@@ -92,20 +146,9 @@ def optimize(
 
         steps = tqdm(steps, desc=type(learner).__name__, unit="it")
     for it in steps:
-        if curriculum:
-            learner = cast(CurriculumLearner, learner)
-            if learner.done:
-                break
-            asked = learner.ask(rng, return_components=True)
-            contexts, thetas, components = cast(tuple[np.ndarray, np.ndarray, np.ndarray], asked)
-            rewards = task.evaluate(contexts, thetas, components=components)
-            metrics = learner.tell(contexts, thetas, rewards)
-        else:
-            learner = cast(Learner, learner)
-            contexts = task.sample_contexts(size, rng)
-            thetas, components = learner.ask(contexts, rng, return_components=True)
-            rewards = task.evaluate(contexts, thetas, components=components)
-            metrics = learner.tell(contexts, thetas, rewards, components)
+        if curriculum and cast(CurriculumLearner, learner).done:
+            break
+        _, rewards, metrics, _ = learn_once(learner, task, size, (rng, rng))
         metrics["mean_reward"] = float(np.mean(rewards)) if rewards.size else float("nan")
         history.append(metrics)
         if callback is not None and callback(it, learner, metrics):

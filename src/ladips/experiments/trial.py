@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -74,6 +74,7 @@ from ..tasks.protocol import (
 from .config import ExperimentConfig
 from .executor import single_threaded
 from .factory import build_learner, build_task, initial_policy
+from .optimize import learn_once
 
 __all__ = [
     "ACTIVE_THRESHOLD",
@@ -307,33 +308,6 @@ class _Phases:
             self._last = now
 
 
-def _learn(
-    state: TrialState, task: Task, clock: _Phases
-) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """This iteration's learning rollouts and update: their contexts, rewards and the metrics
-    (checked against :data:`~ladips.learners.CORE_METRICS` over the K of this iteration); the
-    phases marked on ``clock``."""
-    learner, rngs = state.learner, state.rngs
-    if not chooses_contexts(learner):
-        learner = cast(Learner, learner)
-        contexts = task.sample_contexts(state.config.budget.samples, rngs["contexts"])
-        thetas, components = learner.ask(contexts, rngs["sampling"], return_components=True)
-    else:
-        asked = cast(CurriculumLearner, learner).ask(rngs["sampling"], return_components=True)
-        contexts, thetas, components = cast(tuple[np.ndarray, np.ndarray, np.ndarray], asked)
-    clock.mark("sampling")
-    rewards = task.evaluate(contexts, thetas, components=components)
-    clock.mark("evaluate")
-    K = learner.policy.n_components  # after the ask: a curriculum learner may add a component
-    if chooses_contexts(learner):
-        metrics = cast(CurriculumLearner, learner).tell(contexts, thetas, rewards)
-    else:
-        metrics = cast(Learner, learner).tell(contexts, thetas, rewards, components=components)
-    check_core_metrics(metrics, K)
-    clock.mark("update")
-    return contexts, rewards, metrics
-
-
 def _gating(
     policy: GaussianMixturePolicy | LocalExpertsPolicy, contexts: np.ndarray
 ) -> dict[str, Any]:
@@ -363,7 +337,12 @@ def step(state: TrialState, task: Task, timing: dict[str, float] | None = None) 
     start = time.perf_counter()
     clock = _Phases(start, timing)
     config, rngs = state.config, state.rngs
-    contexts, rewards, metrics = _learn(state, task, clock)
+    samples = config.budget.samples
+    learned = learn_once(
+        state.learner, task, samples, (rngs["contexts"], rngs["sampling"]), clock.mark
+    )
+    contexts, rewards, metrics, K = learned
+    check_core_metrics(metrics, K)
     policy = state.learner.policy
     curriculum = chooses_contexts(state.learner)
     evaluated = config.is_evaluated(state.iteration + 1)
