@@ -57,3 +57,21 @@ def test_clean_temporary_files(tmp_path):
     (tmp_path / "keep.npz").write_bytes(b"x")
     assert clean_temporary_files(tmp_path) == 1
     assert [p.name for p in tmp_path.rglob("*") if p.is_file()] == ["keep.npz"]
+
+
+def test_a_figure_is_written_as_savefig_renders_it_and_no_temporary_stays(tmp_path):
+    import io
+
+    pytest.importorskip("matplotlib")
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2, 2))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    path = _io.atomic_write_figure(
+        tmp_path / "sub" / "f.svg", fig, format="svg", metadata={"Date": None}
+    )
+    expected = io.BytesIO()
+    fig.savefig(expected, format="svg", metadata={"Date": None})
+    assert path == tmp_path / "sub" / "f.svg"
+    assert path.read_bytes() == expected.getvalue()
+    assert [p.name for p in path.parent.iterdir()] == ["f.svg"]

@@ -74,6 +74,17 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
+def atomic_write_figure(path: str | os.PathLike, fig: Any, **savefig: Any) -> Path:
+    """Save a matplotlib figure to ``path`` atomically (``fig.savefig`` into memory with the
+    keyword arguments ``savefig``, e.g. ``format="png", dpi=110``, then :func:`atomic_write_bytes`);
+    return the path."""
+    buf = io.BytesIO()
+    fig.savefig(buf, **savefig)
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write a UTF-8 text file atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))

@@ -18,7 +18,6 @@ state is touched.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 from collections.abc import Sequence
@@ -27,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._io import atomic_write_bytes
+from .._io import atomic_write_figure
 from .figures import CURVES, FIGURES, FORMATS, figure_paths
 from .labels import axis_label, value_text, values_label
 from .results import RunResults
@@ -67,11 +66,10 @@ def save_figure(
     """Save ``fig`` as ``stem.png`` and ``stem.svg`` (atomically); return the paths."""
     paths = []
     for fmt in formats:
-        buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, dpi=150, metadata={"Date": None} if fmt == "svg" else None)
-        path = Path(f"{stem}.{fmt}")
-        atomic_write_bytes(path, buf.getvalue())
-        paths.append(path)
+        metadata = {"Date": None} if fmt == "svg" else None
+        paths.append(
+            atomic_write_figure(f"{stem}.{fmt}", fig, format=fmt, dpi=150, metadata=metadata)
+        )
     return paths
 
 

@@ -14,14 +14,13 @@ matplotlib's object-oriented API only (no pyplot state, Agg canvas); the file is
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from .._io import atomic_write_bytes
+from .._io import atomic_write_figure
 from .._validation import check_count, check_rng
 from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import LocalExpertsPolicy
@@ -149,11 +148,7 @@ def draw_policy(
     path : Path
     """
     fig = policy_figure(task, policy, rng, postures=postures, title=title)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    path = Path(path)
-    atomic_write_bytes(path, buf.getvalue())
-    return path
+    return atomic_write_figure(path, fig, format="png", dpi=110)
 
 
 def draw_figures(

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ..._io import atomic_write_bytes
+from ..._io import atomic_write_bytes, atomic_write_figure
 from ..._validation import check_array, check_count, check_positive, check_rng
 from ...policy import GaussianMixturePolicy
 from .._mujoco import import_mujoco
@@ -330,11 +330,7 @@ def draw_strokes(
         row_top = 0.92 - r * 0.92 / len(strokes)
         fig.text(0.01, row_top, stroke.label, fontsize=9, weight="bold")
     fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.9, wspace=0.0, hspace=0.3)
-    path = Path(f"{stem}.png")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(path, buf.getvalue())
-    return [path]
+    return [atomic_write_figure(f"{stem}.png", fig, format="png", dpi=110)]
 
 
 def animate_strokes(
