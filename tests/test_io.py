@@ -67,11 +67,9 @@ def test_a_figure_is_written_as_savefig_renders_it_and_no_temporary_stays(tmp_pa
 
     fig = Figure(figsize=(2, 2))
     fig.add_subplot().plot([0, 1], [1, 0])
-    path = _io.atomic_write_figure(
-        tmp_path / "sub" / "f.svg", fig, format="svg", metadata={"Date": None}
-    )
+    path = _io.atomic_write_figure(tmp_path / "sub" / "f.png", fig, format="png", dpi=50)
     expected = io.BytesIO()
-    fig.savefig(expected, format="svg", metadata={"Date": None})
-    assert path == tmp_path / "sub" / "f.svg"
+    fig.savefig(expected, format="png", dpi=50)
+    assert path == tmp_path / "sub" / "f.png"
     assert path.read_bytes() == expected.getvalue()
-    assert [p.name for p in path.parent.iterdir()] == ["f.svg"]
+    assert [p.name for p in path.parent.iterdir()] == ["f.png"]
