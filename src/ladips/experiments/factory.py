@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..learners.base import CurriculumLearner, Learner, chooses_contexts
-from ..learners.svsl import check_curriculum_task
+from ..learners.curriculum import check_curriculum_task
 from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import LocalExpertsPolicy
 from ..tasks.protocol import ProvidesLocalExperts, Task
@@ -85,7 +85,7 @@ def build_learner(
     hyper-parameters and ``nonfinite``, and ``max_samples`` (every :class:`ladips.Learner` takes
     it) or, for a learner of a :class:`~ladips.policy.local_experts.LocalExpertsPolicy`,
     ``start=task.component_start``. A learner that chooses its contexts is checked against the
-    task (:func:`~ladips.learners.svsl.check_curriculum_task`: the task must declare
+    task (:func:`~ladips.learners.curriculum.check_curriculum_task`: the task must declare
     ``context_bounds``); ``task`` defaults to the configuration's."""
     task = build_task(config) if task is None else task
     cls: Any = config.learner_entry.load()

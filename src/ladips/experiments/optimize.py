@@ -29,7 +29,7 @@ import numpy as np
 from .._validation import check_positive
 from ..learners import Learner
 from ..learners.base import CurriculumLearner, chooses_contexts
-from ..learners.svsl import check_curriculum_task
+from ..learners.curriculum import check_curriculum_task
 from ..tasks.protocol import Task
 
 __all__ = ["learn_once", "optimize"]
@@ -113,7 +113,7 @@ def optimize(
 
     A learner that chooses its contexts (SVSL) draws its own contexts and batch sizes: then
     ``n_samples`` must be None, the task must declare ``context_bounds``
-    (:func:`~ladips.learners.svsl.check_curriculum_task`), and the loop also stops when the
+    (:func:`~ladips.learners.curriculum.check_curriculum_task`), and the loop also stops when the
     learner's schedule is done (``n_iterations=None``: only then).
 
     Returns

@@ -6,8 +6,9 @@ registered task that declares them. Reaching (paper Fig. 2): HiREPS (ε = 0.5, �
 α = ln 1 and LaDiPS α = ln 9.9 (ξ = 1, ε = 0.5, h = 2), K = 10, 20 trials × 100 iterations × 500
 rollouts. Table tennis (registered once ``ladips.tasks.TableTennis`` exists): LaDiPS (K = 8,
 ξ = 0.5, ε = 0.01, h = 3, α = ln 3, 50 rollouts per iteration, reuse ≤ 1000) against HiREPS,
-10 trials. The obstacle reacher (``ladips reproduce svsl-obstacle``, issue 17): SVSL (the authors'
-settings, 20 component additions), LaDiPS (K = 10, α = ½ ln 10, ξ = 0.3, h = 0.5), HiREPS (K = 10)
+10 trials. The obstacle reacher (``ladips reproduce svsl-obstacle``, issue 17): SVSL as the task registers
+it (27 component additions × 250 iterations, β = 0.2) and with the authors' settings (20 additions ×
+350, β = 1, random starts), LaDiPS (K = 10, α = ½ ln 10, ξ = 0.3, h = 0.5), HiREPS (K = 10)
 and contextual MORE (ξ = 0.1) at ≈ 760k–775k rollouts, 5 trials, compared on the test performance
 (success rate and reward of 1,000 uniform targets as the policy plays) over rollouts.
 

@@ -654,12 +654,10 @@ def _make_executor(
     backend: str | None, executor_options: Mapping[str, Any] | None, workers: int
 ) -> Executor:
     """The executor of ``backend`` (default: :func:`default_backend`'s) with ``workers`` jobs."""
-    chosen, options = _BACKEND.get()
-    if backend is not None:
-        chosen, options = backend, {}
+    options = dict(_BACKEND.get()[1]) if backend is None else {}
     if executor_options is not None:
         options = dict(executor_options)
-    return make_executor(chosen, workers, **options)
+    return make_executor(_backend_name(backend), workers, **options)
 
 
 POLL = 0.2

@@ -33,7 +33,7 @@ the size its own schedule needs (n may be 0), and ``tell(contexts, thetas, rewar
 rewards of exactly those rollouts. The task's ``sample_contexts`` stays the test distribution: a
 curriculum learner runs only on a task that declares the contexts it accepts
 (:class:`~ladips.tasks.protocol.DeclaresContextBounds`, checked by
-:func:`~ladips.learners.svsl.check_curriculum_task`). Its schedule fixes the length of a trial
+:func:`~ladips.learners.curriculum.check_curriculum_task`). Its schedule fixes the length of a trial
 (``schedule_length(params)``, and ``done`` once it is over); its per-component metrics are over the
 K components of the current iteration, which may change between iterations.
 :func:`chooses_contexts` tells the two kinds apart; :func:`ladips.optimize` and the experiment

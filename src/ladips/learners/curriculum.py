@@ -32,9 +32,6 @@ def check_curriculum_task(task: object, policy: LocalExpertsPolicy) -> np.ndarra
     return check_array(bounds, "task.context_bounds", (2, policy.dim_context))
 
 
-# ============================================================================ the steps
-
-
 @dataclass
 class SampleBuffer:
     """A FIFO of a component's newest samples: contexts (n, dc), thetas (n, dθ), rewards (n,).

@@ -20,7 +20,7 @@ runtime-checkable protocols, never by probing attribute names:
   (table tennis: the paper's Fig. 3 and an animation of learned strokes);
 * :class:`DeclaresContextBounds` — the task says which contexts it accepts (a box): a learner that
   chooses its own training contexts (a curriculum learner, ``chooses_contexts = True``: SVSL) runs
-  only on such a task (:func:`ladips.learners.svsl.check_curriculum_task`); ``sample_contexts``
+  only on such a task (:func:`ladips.learners.curriculum.check_curriculum_task`); ``sample_contexts``
   stays the test distribution;
 * :class:`MeasuresTestPerformance` — the task measures a policy as it plays on its test
   distribution (obstacle reacher: mean reward and success rate on 1,000 targets); the runner
