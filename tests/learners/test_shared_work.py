@@ -10,7 +10,7 @@ from scipy.linalg import solve_triangular
 
 from ladips import GaussianMixturePolicy, LaDiPS
 from ladips._math import EINSUM_CHUNK, weighted_outer_sums
-from ladips.learners import _dual, gating, reuse, subpolicy
+from ladips.learners import gating, reuse, subpolicy
 from ladips.learners.base import core_metrics
 from ladips.policy import quadratic_features
 from ladips.policy.mixture import cholesky_inverse, log_probs_of
@@ -178,31 +178,6 @@ def test_kept_factor_is_the_problems_own():
     fresh = subpolicy.SubpolicyProblem(**pb.__dict__).factor(2.0)
     assert fresh is not None
     np.testing.assert_array_equal(fresh[0], first[0])
-
-
-@pytest.mark.skipif(
-    not _dual._DIRECT_LBFGSB, reason="scipy's L-BFGS-B driven directly on 1.17 only"
-)
-@pytest.mark.parametrize("alpha", [0.0, 1.5])
-def test_direct_lbfgsb_gives_minimizes_iterates(alpha):
-    """minimise_dual drives scipy's L-BFGS-B core itself: the same result as minimize, bit for bit."""
-    from scipy.optimize import minimize
-
-    rng = np.random.default_rng(8)
-    log_q = np.log(rng.dirichlet(np.ones(6), 300))
-    R = 3.0 * rng.standard_normal((300, 6))
-
-    def fun(p):
-        return gating.gating_dual(p, log_q, R, 0.3, alpha)
-
-    bounds = [(1e-8, _dual.ETA_MAX), (0.0, 0.0 if alpha == 0.0 else _dual.ETA_MAX)]
-    lower, upper = _dual._limits(bounds)
-    for x0 in _dual.DUAL_STARTS:
-        x0 = np.clip(np.array(x0), lower, upper)
-        expected = minimize(
-            fun, x0, jac=True, method="L-BFGS-B", bounds=bounds, options=_dual.LBFGS_OPTIONS
-        ).x
-        np.testing.assert_array_equal(_dual._lbfgsb_direct(fun, x0, lower, upper), expected)
 
 
 def test_gram_on_the_transpose_and_in_place_factorisation_give_the_same_numbers():

@@ -15,16 +15,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
-import scipy
 from scipy.optimize import minimize
-
-try:  # the compiled L-BFGS-B core that scipy.optimize.minimize drives (private)
-    from scipy.optimize import _lbfgsb
-except ImportError:  # pragma: no cover - another scipy layout: minimize is used
-    _lbfgsb = None
 
 __all__ = [
     "DUAL_STARTS",
@@ -145,83 +138,6 @@ def _remember_last(
     return remembered
 
 
-_DIRECT_LBFGSB = _lbfgsb is not None and tuple(map(int, scipy.__version__.split(".")[:2])) == (
-    1,
-    17,
-)
-"""Drive scipy's L-BFGS-B core directly (:func:`_lbfgsb_direct`): only on the scipy whose driver
-loop it copies (1.17), else ``minimize``."""
-
-
-def _lbfgsb_direct(
-    fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
-    x0: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-) -> np.ndarray:
-    """``minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=…, options=LBFGS_OPTIONS).x``
-    without its wrappers: scipy 1.17's ``_minimize_lbfgsb`` loop, the same ``setulb`` calls with
-    the same f and g (its one-point cache of the last evaluation included), so the same iterates
-    bit for bit, for about half of ``minimize``'s overhead per dual (12–20 evaluations each)."""
-    n = x0.shape[0]
-    m = 10  # maxcor
-    factr = LBFGS_OPTIONS["ftol"] / np.finfo(float).eps
-    pgtol, maxls = LBFGS_OPTIONS["gtol"], int(LBFGS_OPTIONS["maxls"])
-    maxiter, maxfun = int(LBFGS_OPTIONS["maxiter"]), 15000
-    has_low, has_up = np.isfinite(lower), np.isfinite(upper)
-    nbd = np.where(has_low, np.where(has_up, 2, 1), np.where(has_up, 3, 0)).astype(np.int32)
-    low_bnd = np.where(has_low, lower, 0.0)
-    upper_bnd = np.where(has_up, upper, 0.0)
-    x = np.array(np.clip(x0, lower, upper), dtype=np.float64)
-    f: Any = np.array(0.0, dtype=np.float64)
-    g = np.zeros((n,), dtype=np.float64)
-    wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m, np.float64)
-    iwa = np.zeros(3 * n, dtype=np.int32)
-    task = np.zeros(2, dtype=np.int32)
-    ln_task = np.zeros(2, dtype=np.int32)
-    lsave = np.zeros(4, dtype=np.int32)
-    isave = np.zeros(44, dtype=np.int32)
-    dsave = np.zeros(29, dtype=np.float64)
-    cached_x = x.copy()  # scipy's ScalarFunction evaluates the start when it is built
-    cached_f, cached_g = fun(cached_x.copy())
-    nfev, n_iterations = 1, 0
-    while True:
-        g = np.atleast_1d(g).astype(np.float64)
-        _lbfgsb.setulb(
-            m,
-            x,
-            low_bnd,
-            upper_bnd,
-            nbd,
-            f,
-            g,
-            factr,
-            pgtol,
-            wa,
-            iwa,
-            task,
-            lsave,
-            isave,
-            dsave,
-            maxls,
-            ln_task,
-        )
-        if task[0] == 3:  # f and g at x wanted
-            if not np.array_equal(x, cached_x):
-                cached_x = x.copy()
-                cached_f, cached_g = fun(cached_x.copy())
-                nfev += 1
-            f, g = cached_f, cached_g
-        elif task[0] == 1:  # a new iteration
-            n_iterations += 1
-            if n_iterations >= maxiter:
-                task[0], task[1] = 5, 504
-            elif nfev > maxfun:
-                task[0], task[1] = 5, 502
-        else:
-            return x
-
-
 def minimise_dual(
     fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
     starts: Sequence[np.ndarray | tuple[float, ...]],
@@ -255,13 +171,10 @@ def minimise_dual(
         x0 = np.clip(np.asarray(x0, dtype=float), lower, upper)
         if not np.isfinite(fun(x0)[0]):
             continue
-        if _DIRECT_LBFGSB:
-            x = _lbfgsb_direct(fun, x0, lower, upper)
-        else:  # pragma: no cover - other scipy versions
-            res = minimize(
-                fun, x0, jac=True, method="L-BFGS-B", bounds=list(bounds), options=LBFGS_OPTIONS
-            )
-            x = np.asarray(res.x, dtype=float)
+        res = minimize(
+            fun, x0, jac=True, method="L-BFGS-B", bounds=list(bounds), options=LBFGS_OPTIONS
+        )
+        x = np.asarray(res.x, dtype=float)
         if not np.all(np.isfinite(x)):
             continue
         last = x
