@@ -223,10 +223,10 @@ def test_a_folder_that_cannot_be_written_is_one_line_exit_1(tmp_path, capsys, mo
     assert main(["run", "quadratic", *TINY, "--out", str(out), "--no-plot"]) == 0
     capsys.readouterr()
 
-    def full(path, data):
+    def full(path, fig, **savefig):
         raise OSError(28, "No space left on device", str(path))
 
-    monkeypatch.setattr(plots, "atomic_write_bytes", full)
+    monkeypatch.setattr(plots, "atomic_write_figure", full)
     assert main(["plot", str(out)]) == 1
     _one_line_error(capsys, "ladips plot: error: ", "figures/best_reward.png", "No space left")
 
