@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from ladips.cli import main
@@ -361,6 +362,23 @@ def test_reproduce_and_sweep_pass_rollout_workers_and_tensorboard_on(
         spec.write_text(json.dumps({"base": base, "grid": {"xi": [1.0, 2.0]}}))
         assert main(["sweep", str(spec), "--no-plot", *flags]) == 0
         assert seen["kwargs"] == {"rollout_workers": 3, "tensorboard": True}
+
+
+def test_run_table_tennis_with_svsl_keeps_each_components_stroke(tmp_path, capsys):
+    """SVSL on table tennis (the arrival-offset task): the final components' groups (strokes) are
+    their indices mod 2, and the velocity task is refused with the arrival task's name."""
+    out = tmp_path / "svsl_tt"
+    argv = ["run", "table-tennis-arrival", "--algo", "svsl", "--n-additions", "2"]
+    argv += ["--iterations-per-component", "3", "--weight-iterations", "1", "--eval-every", "4"]
+    argv += ["--trials", "1", "--workers", "1", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    assert "SVSL: 1/1 trials completed" in capsys.readouterr().out
+    with np.load(out / "trial_000" / "result.npz") as arrays:
+        np.testing.assert_array_equal(arrays["policy_groups"], [0, 1, 0])
+        assert np.isfinite(arrays["policy_reward"][-1])
+    argv = ["run", "table-tennis", "--algo", "svsl", "--trials", "1", "--workers", "1"]
+    assert main([*argv, "--no-progress", "--out", str(tmp_path / "v")]) == 2
+    assert "table-tennis-arrival" in capsys.readouterr().err
 
 
 def test_run_obstacle_with_svsl_and_a_tiny_schedule(tmp_path, capsys):

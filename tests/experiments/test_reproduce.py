@@ -172,6 +172,39 @@ def test_the_svsl_obstacle_comparison_of_issue_17():
     assert (short["hireps"].iterations, short["hireps"].samples) == (7, 60)
 
 
+def test_the_svsl_table_tennis_comparison_of_issue_17():
+    import math
+
+    from ladips.experiments.reproduce import paper_task
+
+    assert paper_task("svsl-table-tennis") == "table-tennis-arrival"
+    configs = dict(paper_configs("svsl-table-tennis"))
+    assert list(configs) == ["svsl", "ladips", "hireps", "ladips-paper", "hireps-paper"]
+    svsl = configs["svsl"]
+    assert (svsl.params["n_additions"], svsl.params["iterations_per_component"]) == (7, 100)
+    assert (svsl.params["remove_threshold"], svsl.params["beta"]) == (0.0, 0.2)
+    assert svsl.params["expert_kl"] == 0.05
+    assert svsl.iterations == 8 * 100 + 50 and svsl.trials == 5
+    assert ExperimentConfig(task="table-tennis-arrival", algorithm="svsl").params == svsl.params
+    for name, samples in (("ladips", 500), ("hireps", 500), ("ladips-paper", 50)):
+        c = configs[name]
+        assert (c.iterations, c.samples, c.max_samples, c.components) == (100, samples, 1000, 8)
+    assert math.isclose(configs["ladips"].params["alpha"], math.log(3))
+    # a budget override replaces a configuration's own samples
+    short = dict(paper_configs("svsl-table-tennis", samples=60, iterations=3))
+    assert (short["ladips"].samples, short["ladips"].iterations) == (60, 3)
+    assert short["svsl"].iterations == svsl.iterations
+
+
+def test_svsl_on_the_velocity_table_tennis_names_the_arrival_task():
+    from ladips.experiments.trial import run_trial
+
+    params = {"n_additions": 0, "iterations_per_component": 1, "weight_iterations": 0}
+    config = ExperimentConfig(task="table-tennis", algorithm="svsl", params=params)
+    with pytest.raises(ValueError, match=r"initial_local_experts.*table-tennis-arrival"):
+        run_trial(config, 0)
+
+
 @pytest.fixture
 def tiny_obstacle_comparison():
     """The svsl-obstacle configurations with a tiny SVSL schedule, as 'tiny-obstacle'."""

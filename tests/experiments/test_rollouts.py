@@ -36,6 +36,11 @@ from ladips.tasks import (
     TableTennis,
     Task,
 )
+from ladips.tasks.protocol import (
+    DeclaresContextBounds,
+    MeasuresTestPerformance,
+    ProvidesLocalExperts,
+)
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -170,6 +175,8 @@ SHIPPED = [
     (RegisteredTask("reaching", _mujoco(PlanarReaching)), 17),
     (RegisteredTask("table-tennis"), 29),
     (RegisteredTask("table-tennis", _mujoco(TableTennis)), 17),
+    (RegisteredTask("table-tennis-arrival"), 29),
+    (RegisteredTask("table-tennis-arrival", {"simulator": "mujoco"}), 17),
     (RegisteredTask("obstacle"), 29),
 ]
 """Every shipped task (fast and MuJoCo simulators) with a batch size that is no multiple of the
@@ -269,6 +276,23 @@ def test_a_trial_with_rollout_workers_gives_the_arrays_of_a_serial_trial(pool, t
     )
     expected = run_trial(config, 0).arrays
     with ParallelEvaluation(functools.partial(build_task, config), pool) as parallel:
+        arrays = _trial_arrays(config, parallel)
+    assert npz_bytes(arrays) == npz_bytes(expected)
+
+
+@pytest.mark.parametrize("task", ["obstacle", "table-tennis-arrival"])
+def test_an_svsl_trial_with_rollout_workers_gives_the_arrays_of_a_serial_trial(pool, task):
+    """A learner that chooses its contexts needs the task's box and start through the wrapper."""
+    params = {"n_additions": 2, "iterations_per_component": 3, "weight_iterations": 1}
+    if task == "table-tennis-arrival":
+        params["remove_threshold"] = 0.0
+    config = ExperimentConfig(
+        task=task, algorithm="svsl", params=params, eval_every=4, eval_samples=3, trials=1
+    )
+    expected = run_trial(config, 0).arrays
+    with ParallelEvaluation(functools.partial(build_task, config), pool) as parallel:
+        for protocol in (DeclaresContextBounds, MeasuresTestPerformance, ProvidesLocalExperts):
+            assert isinstance(parallel, protocol) == isinstance(parallel.local, protocol)
         arrays = _trial_arrays(config, parallel)
     assert npz_bytes(arrays) == npz_bytes(expected)
 

@@ -380,6 +380,59 @@ def test_an_added_component_starts_where_the_model_covers_the_box_worst():
         SVSL(policy, n_additions=1, start=start, start_candidates=2.5)
 
 
+def grouped_start(d=3, dc=1, G=2):
+    """A start with G experts whose offsets are g (component j starts at θ = j mod G)."""
+    expert_A = np.zeros((G, d, dc + 1))
+    expert_A[:, :, -1] = np.arange(G)[:, None]
+    return ComponentStart(
+        expert_A=expert_A,
+        expert_cov=np.broadcast_to(np.eye(d), (G, d, d)),
+        context_mean_loc=np.zeros(dc),
+        context_mean_std=np.ones(dc),
+        context_cov=0.3 * np.eye(dc),
+        context_bounds=np.array([[-1.0] * dc, [1.0] * dc]),
+    )
+
+
+@pytest.mark.parametrize("start_candidates", [0, 20])
+def test_with_one_expert_per_group_a_component_keeps_the_group_of_its_index(start_candidates):
+    """Odd components are made bad, so that every odd newest one is deleted; the next one takes
+    its index and its group, and the groups stay j mod 2 (table tennis's strokes)."""
+    rng = np.random.default_rng(3)
+    start = grouped_start()
+    learner = SVSL(
+        start.draw(1, rng),
+        start=start,
+        n_additions=5,
+        iterations_per_component=2,
+        weight_iterations=1,
+        remove_threshold=0.0,
+        start_candidates=start_candidates,
+    )
+    deleted = 0
+    while not learner.done:
+        contexts, thetas, comps = learner.ask(rng, return_components=True)
+        if learner.iteration % 2 == 0:  # the first iteration of a phase: the newest starts at g
+            newest = learner.policy.n_components - 1
+            np.testing.assert_array_equal(learner.policy.A[newest][:, -1] % 2 > 0, newest % 2 > 0)
+        rewards = -np.sum(thetas**2, axis=1) - 1e3 * (comps % 2)
+        deleted += learner.tell(contexts, thetas, rewards)["deleted"]
+        K = learner.policy.n_components
+        np.testing.assert_array_equal(learner.policy.groups, np.arange(K) % 2)
+    assert deleted >= 2
+
+
+def test_a_start_of_several_groups_keeps_every_component():
+    rng = np.random.default_rng(0)
+    start = grouped_start()
+    with pytest.raises(ValueError, match="remove_threshold must be 0 with a start of 2 groups"):
+        SVSL(start.draw(1, rng), start=start, n_additions=1)
+    with pytest.raises(ValueError, match=r"policy\.groups must be the components' indices mod 2"):
+        SVSL(random_model(rng, K=2), start=start, n_additions=1, remove_threshold=0.0)
+    with pytest.raises(ValueError, match=r"start\.expert_A must have experts of shape"):
+        SVSL(random_model(rng, K=1, d=2), start=start, n_additions=1, remove_threshold=0.0)
+
+
 def test_non_finite_rewards_can_be_dropped():
     rng = np.random.default_rng(0)
     learner = SVSL(random_model(rng, K=1), n_additions=0, nonfinite="drop")

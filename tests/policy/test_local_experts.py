@@ -364,6 +364,35 @@ def test_a_start_where_the_model_covers_the_box_worst() -> None:
         without.draw_uncovered(model, 5, np.random.default_rng(0))
 
 
+def test_a_start_with_one_expert_per_group_follows_the_index() -> None:
+    offsets = np.array([[0.0, 1.0], [0.0, -1.0]])  # (G, dθ = 2) of the experts' last column
+    expert_A = np.stack([np.column_stack([np.zeros((2, 2)), o]) for o in offsets])
+    expert_cov = np.stack([np.eye(2), 4.0 * np.eye(2)])
+    start = ComponentStart(
+        expert_A=expert_A,
+        expert_cov=expert_cov,
+        context_mean_loc=np.zeros(2),
+        context_mean_std=np.ones(2),
+        context_cov=np.eye(2),
+        context_bounds=np.array([[-1.0, -1.0], [1.0, 1.0]]),
+    )
+    assert start.n_groups == 2 and start.expert_shape == (2, 3)
+    model = start.draw(3, np.random.default_rng(0))
+    np.testing.assert_array_equal(model.groups, [0, 1, 0])
+    np.testing.assert_array_equal(model.A, expert_A[[0, 1, 0]])
+    np.testing.assert_array_equal(model.cov, expert_cov[[0, 1, 0]])
+    added = start.draw_uncovered(model, 10, np.random.default_rng(1))  # index 3: group 1
+    np.testing.assert_array_equal(added.groups, [1])
+    np.testing.assert_array_equal(added.A[0], expert_A[1])
+    grown = model.append(added)
+    np.testing.assert_array_equal(grown.groups, [0, 1, 0, 1])
+    np.testing.assert_array_equal(start.draw(2, np.random.default_rng(0), first=5).groups, [1, 0])
+    single = ComponentStart(**_start_args())
+    assert single.n_groups == 1 and single.draw(2, np.random.default_rng(0)).n_groups == 1
+    with pytest.raises(ValueError, match="expert_cov must have shape"):
+        ComponentStart(**{**_start_args(), "expert_A": expert_A, "expert_cov": np.eye(2)})
+
+
 def _start_args() -> dict:
     return {
         "expert_A": np.zeros((3, 3)),
@@ -386,6 +415,7 @@ def _other() -> LocalExpertsPolicy:
         ({"context_bounds": np.array([[1.0, 0.0], [0.0, 1.0]])}, "context_bounds must be"),
         ({"context_bounds": np.zeros((2, 3))}, "context_bounds must have shape"),
         ({"expert_A": np.zeros((3, 1))}, "expert_A must have shape"),
+        ({"expert_A": np.zeros((1, 1, 3, 3))}, "expert_A must have shape"),
         ({"expert_cov": np.eye(2)}, "expert_cov must have shape"),
         ({"expert_cov": -np.eye(3)}, "expert_cov is not a covariance"),
         ({"context_mean_std": np.array([-1.0, 1.0])}, "context_mean_std must be ≥ 0"),
@@ -456,3 +486,18 @@ def test_bad_calls(rng: np.random.Generator) -> None:
         policy.sample(np.zeros((2, 2)), 3)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="other must be a LocalExpertsPolicy of the same shape"):
         policy.context_kl(random_local(rng, K=2))
+
+
+def test_policy_from_arrays_reads_either_class(rng: np.random.Generator) -> None:
+    from ladips.policy import as_mixture, policy_from_arrays
+
+    local = ComponentStart(**_start_args()).draw(3, rng)
+    mixture = local.as_mixture()
+    back = policy_from_arrays(local.to_arrays("policy_"), "policy_")
+    assert isinstance(back, LocalExpertsPolicy)
+    np.testing.assert_array_equal(back.context_mean, local.context_mean)
+    again = policy_from_arrays(mixture.to_arrays("p_"), "p_")
+    assert type(again) is type(mixture)
+    np.testing.assert_array_equal(again.rho, mixture.rho)
+    assert as_mixture(mixture) is mixture
+    np.testing.assert_array_equal(as_mixture(local).rho, mixture.rho)

@@ -18,7 +18,7 @@ from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import LocalExpertsPolicy
 from ..tasks.protocol import ProvidesLocalExperts, Task
 from .config import ConfigError, ExperimentConfig
-from .registry import INITIAL_POLICIES
+from .registry import INITIAL_POLICIES, TASKS
 
 __all__ = ["build_learner", "build_task", "check_available", "initial_policy"]
 
@@ -49,11 +49,17 @@ def _local_experts_task(config: ExperimentConfig, task: Task) -> ProvidesLocalEx
     """``task`` if it has SVSL's start (:class:`~ladips.tasks.protocol.ProvidesLocalExperts`),
     else a :class:`ConfigError` naming the task and the method."""
     if not isinstance(task, ProvidesLocalExperts):
+        method = INITIAL_POLICIES["local_experts"]
+        having = [
+            name
+            for name, entry in TASKS.items()
+            if isinstance(entry.cls, type) and callable(getattr(entry.cls, method, None))
+        ]
         raise ConfigError(
-            f"task {config.task!r} ({type(task).__qualname__}) has no "
-            f"{INITIAL_POLICIES['local_experts']}(K, rng) and component_start, which the "
-            f"learner {config.algorithm!r} needs for its initial LocalExpertsPolicy "
-            "(ladips.tasks.protocol.ProvidesLocalExperts)"
+            f"task {config.task!r} ({type(task).__qualname__}) has no {method}(K, rng) and "
+            f"component_start, which the learner {config.algorithm!r} needs for its initial "
+            "LocalExpertsPolicy (ladips.tasks.protocol.ProvidesLocalExperts); registered tasks "
+            f"that have them: {', '.join(having) or 'none'}"
         )
     return task
 

@@ -597,6 +597,7 @@ def _register_builtins() -> None:
     _register_reaching()
     _register_toys()
     _register_table_tennis()
+    _register_arrival_table_tennis()
     _register_obstacle()
 
 
@@ -658,22 +659,58 @@ def _register_table_tennis() -> None:
             # its constructor's physical constants are not experiment options; the simulator is
             options=("simulator",),
             help={"simulator": "the simulator: the fast ball model or MuJoCo (the reference)"},
-            budget={
-                "components": 8,
-                "iterations": 100,
-                "samples": 50,
-                "trials": 10,
-                "max_samples": 1000,
-            },
-            params={
-                "ladips": {"xi": 0.5, "epsilon": 0.01, "h": 3.0, "alpha": math.log(3.0)},
-                "more": {"xi": 0.5, "h": 3.0},
-            },
+            budget={**TABLE_TENNIS_BUDGET, "trials": 10},
+            params=TABLE_TENNIS_PARAMS,
             paper=(
                 ("hireps", {"algorithm": "hireps", "label": "HiREPS"}),
                 ("ladips", {"algorithm": "ladips", "label": "LaDiPS α=ln 3"}),
             ),
         )
+
+
+TABLE_TENNIS_BUDGET = {"components": 8, "iterations": 100, "samples": 50, "max_samples": 1000}
+"""The paper's table tennis budget (paper IV-C): 100 iterations of 50 new rollouts, 1000 kept."""
+TABLE_TENNIS_PARAMS = {
+    "ladips": {"xi": 0.5, "epsilon": 0.01, "h": 3.0, "alpha": math.log(3.0)},
+    "more": {"xi": 0.5, "h": 3.0},
+}
+"""The paper's table tennis hyper-parameters (docs/algorithms.md §10)."""
+
+
+def _register_arrival_table_tennis() -> None:
+    from .. import tasks
+
+    # SVSL on table tennis (docs/results.md, docs/design-notes.md "SVSL on table tennis"): the
+    # context is the arrival offset u ∈ [−1, 1], a box SVSL can choose its contexts in; a
+    # component's stroke is its index mod 2, so no component is removed at the end
+    # (remove_threshold = 0); 8 components × 100 iterations (53,312 rollouts); β = 0.2 as on the
+    # obstacle reacher and expert steps of KL 0.05 instead of the authors' 0.01 (three seeds each,
+    # final policy reward: β = 1 −0.30 … −0.40, β = 0.2 −0.17; with ε_θ = 0.05 −0.04 … −0.05)
+    svsl = {
+        "n_additions": 7,
+        "iterations_per_component": 100,
+        "weight_iterations": 50,
+        "remove_threshold": 0.0,
+        "beta": 0.2,
+        "expert_kl": 0.05,
+    }
+    large = {"samples": 500}  # 100 iterations × 500 new rollouts: SVSL's budget (50k)
+    register_task(
+        "table-tennis-arrival",
+        tasks.ArrivalTableTennis,
+        options=("simulator",),
+        help={"simulator": "the simulator: the fast ball model or MuJoCo (the reference)"},
+        budget={**TABLE_TENNIS_BUDGET, "trials": 5},  # 5 trials, as svsl-obstacle
+        params={**TABLE_TENNIS_PARAMS, "svsl": svsl},
+        paper_name="svsl-table-tennis",
+        paper=(
+            ("svsl", {"algorithm": "svsl", "params": svsl, "label": "SVSL", "eval_every": 50}),
+            ("ladips", {"algorithm": "ladips", "label": "LaDiPS α=ln 3, 100 × 500", **large}),
+            ("hireps", {"algorithm": "hireps", "label": "HiREPS, 100 × 500", **large}),
+            ("ladips-paper", {"algorithm": "ladips", "label": "LaDiPS α=ln 3, 100 × 50"}),
+            ("hireps-paper", {"algorithm": "hireps", "label": "HiREPS, 100 × 50"}),
+        ),
+    )
 
 
 def _register_obstacle() -> None:

@@ -10,7 +10,10 @@ rollouts. Table tennis (registered once ``ladips.tasks.TableTennis`` exists): La
 it (27 component additions × 250 iterations, β = 0.2) and with the authors' settings (20 additions ×
 350, β = 1, random starts), LaDiPS (K = 10, α = ½ ln 10, ξ = 0.3, h = 0.5), HiREPS (K = 10)
 and contextual MORE (ξ = 0.1) at ≈ 760k–775k rollouts, 5 trials, compared on the test performance
-(success rate and reward of 1,000 uniform targets as the policy plays) over rollouts.
+(success rate and reward of 1,000 uniform targets as the policy plays) over rollouts. Table tennis
+with SVSL (``ladips reproduce svsl-table-tennis``, issue 17; the task ``table-tennis-arrival``, whose
+context is the arrival offset): SVSL (8 components × 100 iterations, β = 0.2, ε_θ = 0.05,
+53,312 rollouts), LaDiPS and HiREPS at 100 × 500 and at the paper's 100 × 50, 5 trials.
 
 A registration's configurations are reproduced under its ``paper_name`` (default the task's
 name). Budget overrides (``trials``, ``iterations``, ``samples``) apply to every configuration but
@@ -94,8 +97,8 @@ _SCHEDULED = ("iterations", "samples")
 def paper_configs(task: str = "reaching", **overrides: Any) -> list[tuple[str, ExperimentConfig]]:
     """The configurations reproduced as ``task`` (:func:`paper_task`) with budget fields changed by
     ``overrides`` (``trials``, ``iterations``, ``samples``, ``seed``, ``workers``,
-    ``task_options``, …); ``iterations`` and ``samples`` leave a learner that chooses its contexts
-    alone (its schedule fixes them)."""
+    ``task_options``, …: they replace a configuration's own value); ``iterations`` and ``samples``
+    leave a learner that chooses its contexts alone (its schedule fixes them)."""
     name = paper_task(task)
     configs = []
     for folder, fields in TASKS[name].paper:
@@ -103,7 +106,7 @@ def paper_configs(task: str = "reaching", **overrides: Any) -> list[tuple[str, E
         if chooses_contexts(ExperimentConfig(task=name, **fields).learner_entry.load()):
             for key in _SCHEDULED:
                 given.pop(key, None)
-        configs.append((folder, ExperimentConfig(task=name, **fields, **given)))
+        configs.append((folder, ExperimentConfig(task=name, **{**fields, **given})))
     return configs
 
 
@@ -222,7 +225,8 @@ def reproduce(
     Parameters
     ----------
     task : str
-        A name of :func:`paper_tasks` ("reaching", "table-tennis", "svsl-obstacle").
+        A name of :func:`paper_tasks` ("reaching", "table-tennis", "svsl-obstacle",
+        "svsl-table-tennis").
     out : path
         Output folder: ``out/<configuration>/`` run folders, ``out/figures/``, ``out/results.md``.
     command : str

@@ -31,7 +31,7 @@ import numpy as np
 
 from .._io import atomic_save_npz, atomic_write_json
 from ..policy import GaussianMixturePolicy
-from ..policy.local_experts import LocalExpertsPolicy
+from ..policy.local_experts import LocalExpertsPolicy, as_mixture, policy_from_arrays
 from .config import ExperimentConfig
 from .trial import TrialResult, trial_seeds
 
@@ -242,17 +242,13 @@ class RunResults:
         """The final policy of the ``position``-th finished trial (its ``policy_*`` arrays): a
         :class:`~ladips.policy.local_experts.LocalExpertsPolicy` where they hold context
         distributions (SVSL), else a :class:`~ladips.policy.GaussianMixturePolicy`."""
-        arrays = self.arrays[position]
-        if "policy_context_mean" in arrays:
-            return LocalExpertsPolicy.from_arrays(arrays, "policy_")
-        return GaussianMixturePolicy.from_arrays(arrays, "policy_")
+        return policy_from_arrays(self.arrays[position], "policy_")
 
     def final_mixture(self, position: int = 0) -> GaussianMixturePolicy:
         """:meth:`final_policy` as a :class:`~ladips.policy.GaussianMixturePolicy` (a local mixture
         of experts in its softmax form, :meth:`~ladips.policy.local_experts.LocalExpertsPolicy.as_mixture`),
         for the task protocols that draw or render a mixture."""
-        policy = self.final_policy(position)
-        return policy.as_mixture() if isinstance(policy, LocalExpertsPolicy) else policy
+        return as_mixture(self.final_policy(position))
 
     def rollouts(self) -> np.ndarray:
         """Cumulative learning rollouts after every iteration of every finished trial, shape

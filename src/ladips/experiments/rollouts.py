@@ -64,10 +64,13 @@ from threadpoolctl import threadpool_limits
 
 from ..policy import GaussianMixturePolicy
 from ..tasks.protocol import (
+    DeclaresContextBounds,
     DeclaresRewardAxis,
     DrawsFigures,
     DrawsScene,
     EvaluatesSubpolicies,
+    MeasuresTestPerformance,
+    ProvidesLocalExperts,
     Renders,
     ReportsSummary,
     Task,
@@ -103,6 +106,9 @@ _OPTIONAL_PROTOCOLS = (
     DeclaresRewardAxis,
     Renders,
     DrawsFigures,
+    DeclaresContextBounds,
+    MeasuresTestPerformance,
+    ProvidesLocalExperts,
 )
 
 

@@ -60,7 +60,7 @@ import numpy as np
 
 from ..learners.base import CurriculumLearner, Learner, check_core_metrics, chooses_contexts
 from ..policy import ACTIVE_THRESHOLD, GaussianMixturePolicy
-from ..policy.local_experts import LocalExpertsPolicy
+from ..policy.local_experts import LocalExpertsPolicy, as_mixture
 from ..tasks.protocol import (
     REWARD_AXES,
     DeclaresRewardAxis,
@@ -273,7 +273,7 @@ def evaluate_policy(
     """
     K = policy.n_components
     if isinstance(task, EvaluatesSubpolicies):
-        mixture = policy.as_mixture() if isinstance(policy, LocalExpertsPolicy) else policy
+        mixture = as_mixture(policy)
         out = task.evaluate_subpolicies(mixture, rng, n_per_component=n_per_component)
         result = {"sub_reward": np.asarray(out["reward"], dtype=float)}
         for key, value in out.items():

@@ -36,7 +36,10 @@ covers the box worst (§11.6.1). A phase has ``iterations_per_component`` iterat
 and then the expert of the newest component, and of every component on the iterations that are
 multiples of ``fine_tune_every`` (fine-tuning). Then ``weight_iterations`` weight steps, with
 experts and contexts frozen, on one fresh buffer per component; at the end every component with
-π(o) ≤ ``remove_threshold`` is removed.
+π(o) ≤ ``remove_threshold`` is removed. A start with one expert per group gives component j the
+expert and group j mod G (a task such as table tennis reads a sample's stroke from its component's
+index); removal would renumber components, so such a start needs ``remove_threshold = 0``
+(docs/algorithms.md §11.10).
 
 **Samples** (§11.7): each component keeps a buffer of its newest N_buf = ⌊f (1 + d + d(d+1)/2)⌋
 samples (d = dc + dθ, f = ``buffer_factor``); a component's first iteration draws N_buf rollouts,
@@ -261,9 +264,22 @@ class SVSL:
                     "candidate context means)"
                 )
             shape = (policy.dim_theta, policy.dim_context + 1)
-            if start.expert_A.shape != shape:
+            if start.expert_shape != shape:
                 raise ValueError(
-                    f"start.expert_A must have shape {shape}, got {start.expert_A.shape}"
+                    f"start.expert_A must have experts of shape {shape}, got {start.expert_A.shape}"
+                )
+            if start.n_groups > 1 and p.remove_threshold > 0:
+                raise ValueError(
+                    f"remove_threshold must be 0 with a start of {start.n_groups} groups: a "
+                    "component's group is its index mod G (the task reads it from the index, e.g. "
+                    "table tennis's stroke), and removing a component renumbers the later ones"
+                )
+            if start.n_groups > 1 and not np.array_equal(
+                policy.groups, np.arange(policy.n_components) % start.n_groups
+            ):
+                raise ValueError(
+                    f"policy.groups must be the components' indices mod {start.n_groups} (the "
+                    "start's groups), e.g. a policy from start.draw"
                 )
 
     # ------------------------------------------------------------------ attributes
@@ -386,7 +402,9 @@ class SVSL:
             assert self._start is not None
             M = int(self._params.start_candidates)
             added = (
-                self._start.draw_uncovered(self._policy, M, rng) if M else self._start.draw(1, rng)
+                self._start.draw_uncovered(self._policy, M, rng)
+                if M
+                else self._start.draw(1, rng, first=self._policy.n_components)
             )
             self._policy = self._policy.append(added)  # π(o) uniform
             p = self._policy

@@ -2,7 +2,7 @@
 SVSL's local mixture of experts with a context distribution per component."""
 
 from .features import linear_features, n_quadratic_features, quadratic_features
-from .local_experts import ComponentStart, LocalExpertsPolicy
+from .local_experts import ComponentStart, LocalExpertsPolicy, as_mixture, policy_from_arrays
 from .mixture import ACTIVE_THRESHOLD, GaussianMixturePolicy
 
 __all__ = [
@@ -10,7 +10,9 @@ __all__ = [
     "ComponentStart",
     "GaussianMixturePolicy",
     "LocalExpertsPolicy",
+    "as_mixture",
     "linear_features",
     "n_quadratic_features",
+    "policy_from_arrays",
     "quadratic_features",
 ]

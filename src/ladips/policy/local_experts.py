@@ -39,7 +39,7 @@ from ._densities import MixtureDensities, draw_components
 from .features import n_quadratic_features
 from .mixture import GaussianMixturePolicy
 
-__all__ = ["ComponentStart", "LocalExpertsPolicy"]
+__all__ = ["ComponentStart", "LocalExpertsPolicy", "as_mixture", "policy_from_arrays"]
 
 _FORMAT = "ladips.LocalExpertsPolicy/1"
 _LOG_2PI = np.log(2.0 * np.pi)
@@ -546,10 +546,15 @@ class ComponentStart:
     least model context density π(c) among candidates uniform in ``context_bounds``
     (docs/algorithms.md §11.6.1).
 
+    A start may hold one expert per group (``expert_A`` (G, dθ, dc + 1), ``expert_cov``
+    (G, dθ, dθ)): the component of index j then starts with the expert of group j mod G and has
+    that group (a task that reads a sample's group from its component index, such as table tennis's
+    stroke, keeps reading it right as long as no component is removed from the middle).
+
     Attributes
     ----------
-    expert_A : array, shape (dθ, dc + 1)
-    expert_cov : array, shape (dθ, dθ)
+    expert_A : array, shape (dθ, dc + 1) or (G, dθ, dc + 1)
+    expert_cov : array, shape (dθ, dθ) or (G, dθ, dθ)
     context_mean_loc, context_mean_std : array, shape (dc,)
     context_cov : array, shape (dc, dc)
     context_bounds : array, shape (2, dc), optional
@@ -565,14 +570,15 @@ class ComponentStart:
 
     def __post_init__(self) -> None:
         expert_A = check_array(self.expert_A, "expert_A")
-        if expert_A.ndim != 2 or expert_A.shape[1] < 2:
+        if expert_A.ndim not in (2, 3) or expert_A.shape[-1] < 2 or 0 in expert_A.shape:
             raise ValueError(
-                f"expert_A must have shape (dθ, dc + 1) with dc ≥ 1, got {expert_A.shape}"
+                "expert_A must have shape (dθ, dc + 1) or (G, dθ, dc + 1) with dc ≥ 1, got "
+                f"{expert_A.shape}"
             )
-        d, dc = expert_A.shape[0], expert_A.shape[1] - 1
+        d, dc = expert_A.shape[-2], expert_A.shape[-1] - 1
         checked = {
             "expert_A": expert_A,
-            "expert_cov": check_array(self.expert_cov, "expert_cov", (d, d)),
+            "expert_cov": check_array(self.expert_cov, "expert_cov", (*expert_A.shape[:-2], d, d)),
             "context_mean_loc": check_array(self.context_mean_loc, "context_mean_loc", (dc,)),
             "context_mean_std": check_array(self.context_mean_std, "context_mean_std", (dc,)),
             "context_cov": check_array(self.context_cov, "context_cov", (dc, dc)),
@@ -585,7 +591,9 @@ class ComponentStart:
                 raise ValueError("context_bounds must be (low, high) with low ≤ high")
             checked["context_bounds"] = bounds
         try:
-            GaussianMixturePolicy(A=expert_A[None], cov=checked["expert_cov"][None])
+            GaussianMixturePolicy(
+                A=expert_A.reshape(-1, d, dc + 1), cov=checked["expert_cov"].reshape(-1, d, d)
+            )
         except ValueError as err:
             raise ValueError(f"expert_cov is not a covariance: {err}") from None
         _context_mixture(
@@ -594,18 +602,30 @@ class ComponentStart:
         for name, value in checked.items():
             object.__setattr__(self, name, _readonly(value))
 
-    def draw(self, K: int, rng: np.random.Generator) -> LocalExpertsPolicy:
-        """K components started here, context means drawn with ``rng``, uniform π(o)."""
+    @property
+    def n_groups(self) -> int:
+        """G, the number of experts (1 for a start with one expert)."""
+        return 1 if self.expert_A.ndim == 2 else self.expert_A.shape[0]
+
+    @property
+    def expert_shape(self) -> tuple[int, int]:
+        """(dθ, dc + 1), the shape of one expert's ``A``."""
+        return self.expert_A.shape[-2], self.expert_A.shape[-1]
+
+    def draw(self, K: int, rng: np.random.Generator, *, first: int = 0) -> LocalExpertsPolicy:
+        """K components started here, context means drawn with ``rng``, uniform π(o); they are the
+        components of indices ``first``, …, ``first`` + K − 1 (:meth:`at`)."""
         K = check_count(K, "K")
         means = check_rng(rng).normal(
             self.context_mean_loc, self.context_mean_std, size=(K, self.context_mean_loc.shape[0])
         )
-        return self.at(means)
+        return self.at(means, first=first)
 
     def draw_uncovered(
         self, policy: LocalExpertsPolicy, n_candidates: int, rng: np.random.Generator
     ) -> LocalExpertsPolicy:
-        """One component whose context mean is where ``policy`` covers the box worst.
+        """One component whose context mean is where ``policy`` covers the box worst, started as
+        the component of index K (``policy``'s K), to be appended to it.
 
         Draws ``n_candidates`` contexts uniform in ``context_bounds`` and takes the one of least
         log π(c) = log Σ_o π(o) π(c|o) under ``policy`` (the first on ties).
@@ -627,23 +647,51 @@ class ComponentStart:
             raise ValueError(
                 "draw_uncovered needs the start's context_bounds (the box of its candidates)"
             )
-        if (policy.dim_theta, policy.dim_context + 1) != self.expert_A.shape:
+        if (policy.dim_theta, policy.dim_context + 1) != self.expert_shape:
             raise ValueError(
-                f"policy has dθ = {policy.dim_theta}, dc = {policy.dim_context}; the start "
-                f"expert_A has shape {self.expert_A.shape}"
+                f"policy has dθ = {policy.dim_theta}, dc = {policy.dim_context}; the start's "
+                f"experts have shape {self.expert_shape}"
             )
         low, high = self.context_bounds
         candidates = check_rng(rng).uniform(low, high, size=(n_candidates, low.shape[0]))
         best = int(np.argmin(policy.context_log_prob(candidates)))
-        return self.at(candidates[best : best + 1])
+        return self.at(candidates[best : best + 1], first=policy.n_components)
 
-    def at(self, context_means: np.ndarray) -> LocalExpertsPolicy:
-        """Components started here with the context means ``context_means`` (K, dc), uniform π(o)."""
+    def at(self, context_means: np.ndarray, *, first: int = 0) -> LocalExpertsPolicy:
+        """Components started here with the context means ``context_means`` (K, dc), uniform π(o).
+
+        They are the components of indices ``first``, …, ``first`` + K − 1: with G experts,
+        component j has the expert and the group j mod G.
+        """
         means = check_array(context_means, "context_means", (None, self.context_mean_loc.shape[0]))
         K = means.shape[0]
+        if self.n_groups == 1:
+            A, cov, groups = self.expert_A[None], self.expert_cov[None], None
+            index = np.zeros(K, dtype=np.int64)
+        else:
+            A, cov = self.expert_A, self.expert_cov
+            index = groups = (int(first) + np.arange(K)) % self.n_groups
         return LocalExpertsPolicy(
-            A=np.broadcast_to(self.expert_A, (K, *self.expert_A.shape)),
-            cov=np.broadcast_to(self.expert_cov, (K, *self.expert_cov.shape)),
+            A=A[index],
+            cov=cov[index],
             context_mean=means,
             context_cov=np.broadcast_to(self.context_cov, (K, *self.context_cov.shape)),
+            groups=groups,
         )
+
+
+def policy_from_arrays(
+    arrays: Mapping[str, np.ndarray], prefix: str = ""
+) -> GaussianMixturePolicy | LocalExpertsPolicy:
+    """The policy stored by ``to_arrays(prefix)`` of either class: a :class:`LocalExpertsPolicy`
+    where the arrays hold context distributions (``{prefix}context_mean``), else a
+    :class:`~ladips.policy.mixture.GaussianMixturePolicy`."""
+    if f"{prefix}context_mean" in arrays:
+        return LocalExpertsPolicy.from_arrays(arrays, prefix)
+    return GaussianMixturePolicy.from_arrays(arrays, prefix)
+
+
+def as_mixture(policy: GaussianMixturePolicy | LocalExpertsPolicy) -> GaussianMixturePolicy:
+    """``policy`` as a softmax-gated mixture: a local mixture of experts in its softmax form
+    (:meth:`LocalExpertsPolicy.as_mixture`), a mixture as it is."""
+    return policy.as_mixture() if isinstance(policy, LocalExpertsPolicy) else policy

@@ -14,11 +14,12 @@ from .protocol import (
     Task,
 )
 from .reaching import PlanarReaching
-from .table_tennis import TableTennis
+from .table_tennis import ArrivalTableTennis, TableTennis
 from .toy import ContextualQuadratic, FourOptima
 
 __all__ = [
     "REWARD_AXES",
+    "ArrivalTableTennis",
     "ContextualQuadratic",
     "DeclaresRewardAxis",
     "DrawsFigures",

@@ -3,6 +3,7 @@
 See :class:`~ladips.tasks.table_tennis.task.TableTennis` and docs/table_tennis.md.
 """
 
+from .arrival import ArrivalTableTennis
 from .config import Scoring, Serve, StrokeDesign
 from .outcome import OUTCOMES, TARGETS
 from .physics import BallPhysics
@@ -12,6 +13,7 @@ from .task import TableTennis
 __all__ = [
     "OUTCOMES",
     "TARGETS",
+    "ArrivalTableTennis",
     "BallPhysics",
     "Robot",
     "Scoring",

@@ -125,18 +125,19 @@ def _key(fig: Any, *, top: float) -> None:
     )
 
 
-def _arrival_x(task: TableTennisModel, contexts: np.ndarray) -> np.ndarray:
-    """Where the incoming balls of ``contexts`` (n, 3) are at the arrival time, x (n,)."""
-    launch = np.broadcast_to(task.launch_position, contexts.shape)
+def _arrival_x(task: TableTennisModel, velocities: np.ndarray) -> np.ndarray:
+    """Where the incoming balls of initial velocities (n, 3) are at the arrival time, x (n,)."""
+    launch = np.broadcast_to(task.launch_position, velocities.shape)
     steps = round(task.arrival_time / task.dt)
-    return task.ball.fly(launch, contexts, steps, mode="incoming").position[:, 0]
+    return task.ball.fly(launch, velocities, steps, mode="incoming").position[:, 0]
 
 
 def describe_ball(task: TableTennisModel, contexts: np.ndarray) -> list[str]:
-    """Which ball a stroke plays, per context (n, 3): "ball to x = +0.12 m (v₀ = (…) m/s)"."""
+    """Which ball a stroke plays, per context (n, dx): "ball to x = +0.12 m (v₀ = (…) m/s)"."""
+    velocities = task.ball_velocities(contexts)
     return [
         f"ball to x = {x:+.2f} m (v₀ = ({v[0]:.2f}, {v[1]:.2f}, {v[2]:.2f}) m/s)"
-        for x, v in zip(_arrival_x(task, contexts), contexts, strict=True)
+        for x, v in zip(_arrival_x(task, velocities), velocities, strict=True)
     ]
 
 
@@ -195,7 +196,7 @@ def select_strokes(
     mass = gating.mean(axis=0)
     strokes = task.stroke_of(np.arange(K))
     backhand = 1
-    nominal = task.launch_velocities(task.racket_start[None])
+    nominal = task.contexts_at(task.racket_start[None])
     demo = task.strokes[backhand].goal[None]
     chosen = [j for j in np.argsort(-mass) if strokes[j] == backhand and mass[j] >= 0.01][:2]
     if len(chosen) < 2:  # too few active backhand sub-policies: any stroke

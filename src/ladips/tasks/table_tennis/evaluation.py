@@ -32,6 +32,7 @@ import numpy as np
 
 from ..._validation import check_count
 from ...policy import GaussianMixturePolicy
+from ...policy.local_experts import as_mixture, policy_from_arrays
 from ..protocol import Scene, SummaryMetric
 from .model import TableTennisModel
 
@@ -148,7 +149,7 @@ def reached_targets(
 
 def _arrival_grid(task: TableTennisModel, n: int = 9) -> np.ndarray:
     u = np.linspace(-1.0, 1.0, n)[:, None] * np.array([1.0, 0.0, 0.0])
-    return task.launch_velocities(task.racket_start + u * task.arrival_range)
+    return task.contexts_at(task.racket_start + u * task.arrival_range)
 
 
 def base_travel(task: TableTennisModel, thetas: np.ndarray, components: np.ndarray) -> np.ndarray:
@@ -236,7 +237,8 @@ def summary_metrics(
     out["targets"] = SummaryMetric(
         f"targets reached (of {P})", float(reached.any(axis=0).sum()), ".2g"
     )
-    out.update(travel_metrics(task, GaussianMixturePolicy.from_arrays(arrays, "policy_"), active))
+    final = as_mixture(policy_from_arrays(arrays, "policy_"))
+    out.update(travel_metrics(task, final, active))
     return out
 
 

@@ -59,7 +59,7 @@ from threadpoolctl import threadpool_limits
 
 from ..._validation import check_array, check_count, check_positive, check_rng
 from ...policy import GaussianMixturePolicy
-from ...policy.local_experts import LocalExpertsPolicy
+from ...policy.local_experts import LocalExpertsPolicy, as_mixture
 from .._options import SIMULATORS, Simulator, check_choice, refuse_physics
 from ..dmp import DMP
 from ..protocol import Scene, SummaryMetric
@@ -275,6 +275,15 @@ class TableTennis:
         high.setflags(write=False)
         return low, high
 
+    def ball_velocities(self, contexts: np.ndarray) -> np.ndarray:
+        """The initial ball velocities (n, 3) of contexts (n, dx): here the contexts themselves."""
+        return check_array(contexts, "contexts", (None, 3))
+
+    def contexts_at(self, arrival: np.ndarray) -> np.ndarray:
+        """The contexts of the serves that arrive at the points ``arrival`` (n, 3): their launch
+        velocities."""
+        return self.launch_velocities(arrival)
+
     def context_condition_number(self, n: int = 2000, seed: int = 0) -> float:
         """Condition number of the covariance of n sampled contexts (about 2e6 with the defaults).
 
@@ -315,7 +324,7 @@ class TableTennis:
     def _check(
         self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        contexts = check_array(contexts, "contexts", (None, 3))
+        contexts = check_array(contexts, "contexts", (None, self.dim_context))
         thetas = check_array(thetas, "thetas", (contexts.shape[0], 9))
         if components is None:
             raise ValueError(
@@ -363,8 +372,9 @@ class TableTennis:
 
         Parameters
         ----------
-        contexts : array, shape (n, 3)
-            Initial ball velocities.
+        contexts : array, shape (n, dx)
+            The serves: initial ball velocities (dx = 3; :meth:`ball_velocities` of a subclass's
+            contexts).
         thetas : array, shape (n, 9)
             DMP goals.
         components : int array, shape (n,)
@@ -391,9 +401,10 @@ class TableTennis:
             stroke's grid :attr:`times`.
         """
         contexts, thetas, components = self._check(contexts, thetas, components)
+        velocities = self.ball_velocities(contexts)
         if self.simulator == "mujoco":
-            return self.mujoco_scene.evaluate_details(contexts, thetas, components, paths=paths)
-        return self._evaluate_fast(contexts, thetas, components, paths=paths)
+            return self.mujoco_scene.evaluate_details(velocities, thetas, components, paths=paths)
+        return self._evaluate_fast(velocities, thetas, components, paths=paths)
 
     # ------------------------------------------------------------------ the fast simulator
 
@@ -617,10 +628,14 @@ class TableTennis:
         """Paper Fig. 3 and an animation of a policy's strokes, ``title`` naming the policy (e.g.
         its learner and trial): see :func:`ladips.tasks.table_tennis.draw.draw_figures` (a local
         mixture of experts is drawn in its softmax form, ``as_mixture``)."""
-        if isinstance(policy, LocalExpertsPolicy):
-            policy = policy.as_mixture()
         return _draw.draw_figures(
-            self, policy, out, check_rng(rng), prefix=prefix, animate=animate, title=title
+            self,
+            as_mixture(policy),
+            out,
+            check_rng(rng),
+            prefix=prefix,
+            animate=animate,
+            title=title,
         )
 
     def render_subpolicies(
