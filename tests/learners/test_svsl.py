@@ -416,7 +416,10 @@ def test_with_one_expert_per_group_a_component_keeps_the_group_of_its_index(star
             newest = learner.policy.n_components - 1
             np.testing.assert_array_equal(learner.policy.A[newest][:, -1] % 2 > 0, newest % 2 > 0)
         rewards = -np.sum(thetas**2, axis=1) - 1e3 * (comps % 2)
-        deleted += learner.tell(contexts, thetas, rewards)["deleted"]
+        old = learner.policy
+        metrics = learner.tell(contexts, thetas, rewards)
+        check_step(learner, old, metrics)
+        deleted += metrics["deleted"]
         K = learner.policy.n_components
         np.testing.assert_array_equal(learner.policy.groups, np.arange(K) % 2)
     assert deleted >= 2
