@@ -368,7 +368,11 @@ def test_a_worker_killed_during_a_trial_leaves_its_arrays_those_of_a_serial_tria
     assert npz_bytes(arrays) == npz_bytes(expected)
 
 
-def test_ctrl_c_stops_every_worker(tmp_path):
+@pytest.mark.parametrize("taken_by", ["main thread", "another thread"])
+def test_ctrl_c_stops_every_worker(tmp_path, taken_by):
+    """A Ctrl-C is a process-directed signal that the kernel may hand to any thread: taken by
+    another thread, it must still stop the batch at once (the main thread, waiting on the slices'
+    results, wakes to run its handler) and not when the 30 s slice ends."""
     recipe = RegisteredTask(f"{__name__}:Sleepy", {"folder": str(tmp_path), "seconds": 30.0})
     p = ParallelEvaluation(recipe, 1)
     started = time.monotonic()
@@ -376,7 +380,10 @@ def test_ctrl_c_stops_every_worker(tmp_path):
     def interrupt_once_a_slice_runs():
         while not any(tmp_path.iterdir()):
             time.sleep(0.01)
-        os.kill(os.getpid(), signal.SIGINT)
+        thread = (
+            threading.main_thread() if taken_by == "main thread" else threading.current_thread()
+        )
+        signal.pthread_kill(thread.ident, signal.SIGINT)
 
     threading.Thread(target=interrupt_once_a_slice_runs, daemon=True).start()
     with pytest.raises(KeyboardInterrupt):

@@ -282,7 +282,9 @@ def test_sigterm_stops_the_rollout_workers_and_the_run_resumes_to_the_serial_res
     def terminate_once_a_slice_runs():
         while not any(started.iterdir()):
             time.sleep(0.01)
-        os.kill(os.getpid(), signal.SIGTERM)
+        # to the main thread itself: a process-directed signal may be taken by this thread,
+        # and the main thread, blocked on the slices' results, would see it only when they end
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
 
     threading.Thread(target=terminate_once_a_slice_runs, daemon=True).start()
     assert main(argv(started, out, "--rollout-workers", "2")) == 143

@@ -335,6 +335,21 @@ class RolloutWorkers:
         self.close(force=exc[0] is not None)
 
 
+_WAKE_SECONDS = 0.2
+"""Longest wait on a slice's result between two looks at pending signals (:func:`_result`)."""
+
+
+def _result(future: Future[Any]) -> Any:
+    """``future.result()``, waking every :data:`_WAKE_SECONDS`: a Ctrl-C or SIGTERM that the
+    kernel hands to another thread of the process then reaches the main thread's handler within
+    that time instead of when the slice ends."""
+    while True:
+        try:
+            return future.result(timeout=_WAKE_SECONDS)
+        except TimeoutError:
+            continue
+
+
 class _LocalBackend:
     """Worker processes of a :class:`LocalProcessExecutor`; a dead one breaks the pool, which is
     then replaced as a whole (every worker rebuilds its task on its first slice)."""
@@ -363,7 +378,7 @@ class _LocalBackend:
         done: dict[int, Any] = {}
         for j, future in futures.items():
             try:
-                done[j] = future.result()
+                done[j] = _result(future)
             except BrokenProcessPool:
                 continue
             except Exception as err:
