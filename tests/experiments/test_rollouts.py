@@ -373,6 +373,9 @@ def test_ctrl_c_stops_every_worker(tmp_path, taken_by):
     """A Ctrl-C is a process-directed signal that the kernel may hand to any thread: taken by
     another thread, it must still stop the batch at once (the main thread, waiting on the slices'
     results, wakes to run its handler) and not when the 30 s slice ends."""
+    # Python turns SIGINT into KeyboardInterrupt only if SIGINT was not ignored at its start; a
+    # shell ignores it in the commands it starts in the background (`cmd &`, as CI may be run)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     recipe = RegisteredTask(f"{__name__}:Sleepy", {"folder": str(tmp_path), "seconds": 30.0})
     p = ParallelEvaluation(recipe, 1)
     started = time.monotonic()
@@ -386,8 +389,11 @@ def test_ctrl_c_stops_every_worker(tmp_path, taken_by):
         signal.pthread_kill(thread.ident, signal.SIGINT)
 
     threading.Thread(target=interrupt_once_a_slice_runs, daemon=True).start()
-    with pytest.raises(KeyboardInterrupt):
-        p.evaluate(*_batch(p.local, 4))
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            p.evaluate(*_batch(p.local, 4))
+    finally:
+        signal.signal(signal.SIGINT, previous)
     pids = [int(f.name) for f in tmp_path.iterdir()]
     assert time.monotonic() - started < 20
     for pid in pids:
