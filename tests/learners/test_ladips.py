@@ -11,7 +11,7 @@ import ladips
 from ladips import ContextualMORE, GaussianMixturePolicy, LaDiPS
 from ladips._math import log_softmax
 from ladips.learners import subpolicy
-from ladips.learners.gating import fit_gating_models, gating_dual
+from ladips.learners.gating import fit_gating_models, gating_dual, gating_dual_hessian
 from ladips.learners.subpolicy import (
     QuadraticModel,
     SubpolicyProblem,
@@ -138,6 +138,120 @@ def test_increasing_root_brackets_and_converges():
     assert len(calls) < 20
     assert increasing_root(lambda x: (x - 1e9, 1.0), 1.0, 1e-8, 1e8) == 1e8  # root above the box
     assert increasing_root(lambda x: (x + 1.0, 1.0), 1.0, 1e-8, 1e8) == 1e-8  # below
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_gating_dual_hessian_matches_finite_differences_of_the_gradient(seed):
+    rng = np.random.default_rng(seed)
+    log_q = log_softmax(2.0 * rng.standard_normal((40, 5)), axis=1)
+    R = rng.standard_normal((40, 5))
+    for params in ([1.0, 0.5], [0.1, 3.0], [4.0, 0.0]):
+        params = np.array(params)
+        value, grad, H = gating_dual_hessian(params, log_q, R, 0.3, 1.0)
+        assert (value, *grad) == (*gating_dual(params, log_q, R, 0.3, 1.0)[:1], *grad)
+        fd = np.stack(
+            [
+                central_difference(lambda p, k=k: gating_dual(p, log_q, R, 0.3, 1.0)[1][k], params)
+                for k in range(2)
+            ]
+        )
+        np.testing.assert_allclose(H, fd, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(H, H.T)
+        assert np.all(np.linalg.eigvalsh(H) >= -1e-15)  # convex
+
+
+def _random_gating_dual(rng):
+    """A random gating dual (log q, R, ε, α, bounds), from easy to degenerate: K = 2, one context,
+    rewards of scale 1e-6 to 1e3, tiny and large ε, α = 0 (ω fixed at 0), α near and at ln K."""
+    n, K = int(rng.choice([1, 3, 50, 400])), int(rng.integers(2, 11))
+    log_q = log_softmax(rng.standard_normal((n, K)) * rng.uniform(0.1, 6.0), axis=1)
+    R = rng.standard_normal((n, K)) * 10.0 ** rng.uniform(-6, 3)
+    epsilon = 10.0 ** rng.uniform(-6, 0.5)
+    alpha = float(rng.choice([0.0, rng.uniform(0, np.log(K)), 0.999 * np.log(K), np.log(K)]))
+    return log_q, R, epsilon, alpha, [(1e-8, 1e8), (0.0, 0.0 if alpha == 0.0 else 1e8)]
+
+
+@pytest.mark.parametrize("seed", range(200))
+def test_gating_newton_reaches_the_optimum_of_l_bfgs_b(seed):
+    """The gating dual's projected Newton method ends at a dual value no higher than L-BFGS-B's
+    (scipy, the former solver, its strict options) and at the same point where the problem is
+    well conditioned, its free derivatives at zero."""
+    from scipy.optimize import minimize
+
+    from ladips.learners._dual import (
+        DUAL_STARTS,
+        LBFGS_OPTIONS,
+        NEWTON_GRADIENT_TOL,
+        _limits,
+        box_newton,
+    )
+
+    rng = np.random.default_rng(seed)
+    log_q, R, epsilon, alpha, bounds = _random_gating_dual(rng)
+    lower, upper = _limits(bounds)
+    start = np.array(DUAL_STARTS[seed % len(DUAL_STARTS)])
+    x = box_newton(lambda p: gating_dual_hessian(p, log_q, R, epsilon, alpha), start, lower, upper)
+    ref = minimize(
+        lambda p: gating_dual(p, log_q, R, epsilon, alpha),
+        np.clip(start, lower, upper),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
+        options=LBFGS_OPTIONS,
+    )
+    value, grad, H = gating_dual_hessian(x, log_q, R, epsilon, alpha)
+    assert np.all((lower <= x) & (x <= upper))
+    held = (lower == upper) | ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
+    assert np.all(np.abs(grad[~held]) <= NEWTON_GRADIENT_TOL)  # optimal to Newton's tolerance
+    # convexity: g(x) ≤ g(x_ref) + ∇g(x)ᵀ(x − x_ref) (where ω → ∞, both stop far apart)
+    assert value <= ref.fun + grad @ (x - ref.x) + 1e-12 * max(1.0, abs(ref.fun))
+    if np.all((x > lower) & (x < upper)) and np.linalg.cond(H) < 1e6 and np.all(ref.x > lower):
+        np.testing.assert_allclose(x, ref.x, rtol=1e-4)
+
+
+def test_box_newton_finds_a_constrained_quadratics_minimum():
+    from ladips.learners._dual import box_newton
+
+    H = np.array([[2.0, 0.9], [0.9, 1.0]])
+    centre = np.array([3.0, -2.0])  # ω's optimum below its bound 0: ω held at 0, η = 3 − 0.9·2/2
+
+    def quadratic(p):
+        d = p - centre
+        return 0.5 * d @ H @ d, H @ d, H
+
+    x = box_newton(quadratic, np.array([1.0, 1.0]), np.array([1e-8, 0.0]), np.array([1e8, 1e8]))
+    np.testing.assert_allclose(x, [3.0 - 0.9 * 2.0 / 2.0, 0.0], rtol=1e-12)
+    fixed = box_newton(quadratic, np.array([1.0, 5.0]), np.array([-9.0, 5.0]), np.array([9.0, 5.0]))
+    np.testing.assert_allclose(fixed, [3.0 - 0.9 * 7.0 / 2.0, 5.0], rtol=1e-12)
+    assert box_newton(lambda p: (np.inf, p, H), np.ones(2), np.zeros(2), np.ones(2)) is None
+
+
+def test_gating_falls_back_to_l_bfgs_b_where_newton_fails(monkeypatch):
+    """Should Newton's points fail the gating's check, L-BFGS-B solves the dual instead, and the
+    returned gating still meets its bounds."""
+    from ladips.learners import _dual, gating
+
+    rng = np.random.default_rng(4)
+    policy = random_policy(rng, K=3, d=3, dx=1)
+    x = rng.uniform(-1, 1, (200, 1))
+    thetas, _ = policy.sample(x, rng)
+    batch = ladips.learners.reuse.Batch(x, thetas, -np.sum(thetas**2, axis=1), np.ones(200), None)
+    log_q = policy.gating_log_probs(x)
+    log_density = policy.component_log_probs(x, thetas)
+    kwargs = dict(epsilon=0.3, alpha=0.5, ridge=1e-6, tol=TOL, min_ess=2.0)
+    expected, info, _ = gating.update_gating(
+        policy, batch, log_q, log_density, np.ones(2), **kwargs
+    )
+    monkeypatch.setattr(_dual, "box_newton", lambda *a, **k: np.full(2, np.nan))
+    rho, fallback_info, infeasible = gating.update_gating(
+        policy, batch, log_q, log_density, np.ones(2), **kwargs
+    )
+    assert not fallback_info["gating_failed"] and not infeasible
+    new = policy.replace(rho=rho)
+    assert new.gating_kl(policy, x) <= 0.3 * (1 + TOL)
+    assert new.gating_entropy(x) >= 0.5 - TOL
+    np.testing.assert_allclose(rho, expected, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(fallback_info["gating_eta"], info["gating_eta"], rtol=1e-4)
 
 
 def test_non_positive_definite_lambda_is_handled():

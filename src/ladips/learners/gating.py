@@ -3,10 +3,12 @@ r"""The gating step of LaDiPS (docs/algorithms.md §3).
 With the updated sub-policies π_j fixed, per-component reward models R_j(x) = ρ̄_jᵀ φ(x) are fitted
 with the weights π_j(θ_i|x_i) · c_i (:func:`fit_gating_models`, §3.1), and the gating's KL- and
 entropy-bounded problem is solved through its dual (:func:`gating_dual`, §3.2), whose minimiser
-gives the closed form ρ*_j = (η ρ_j + ρ̄_j)/(η + ω). The dual is minimised by L-BFGS-B, first from
-its last (η, ω) — accepted only if the result also satisfies complementary slackness — then from
-fixed starts, until the new gating passes the checks of §8.1 (KL ≤ ε(1+tol), mean entropy ≥ α −
-tol). If none does because the problem has no feasible point — the gating's entropy is further below
+gives the closed form ρ*_j = (η ρ_j + ρ̄_j)/(η + ω). The dual is minimised by a projected Newton
+method on its analytic Hessian (:func:`gating_dual_hessian`, :func:`~ladips.learners._dual.box_newton`),
+first from its last (η, ω) — accepted only if the result also satisfies complementary slackness —
+then from fixed starts, until the new gating passes the checks of §8.1 (KL ≤ ε(1+tol), mean entropy
+≥ α − tol); should none pass, L-BFGS-B from the fixed starts. If none does because the problem has
+no feasible point — the gating's entropy is further below
 α than one step inside the KL ball can recover — the gating takes the highest-entropy gating inside
 the KL ball instead, ρ′ = tρ (:func:`max_entropy_scale`, §3.3); otherwise it keeps its parameters
 (``gating_failed``).
@@ -20,11 +22,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .._math import (
     effective_sample_size,
     log_softmax,
-    logsumexp,
     normalised_exp,
     weighted_outer_sums,
 )
@@ -37,6 +39,7 @@ from .base import Batch
 __all__ = [
     "fit_gating_models",
     "gating_dual",
+    "gating_dual_hessian",
     "max_entropy_scale",
     "new_rho",
     "unchanged_gating",
@@ -100,29 +103,82 @@ def fit_gating_models(
     return rho_bar - rho_bar.mean(axis=0), ess, starved
 
 
-def gating_dual(
+@njit(cache=True)
+def _gating_dual_sums(log_q: np.ndarray, R: np.ndarray, eta: float, omega: float) -> np.ndarray:
+    """Σ_i of log Z_i, KL_i, H_i and of the three entries of Cov_πi(log q − log π, −log π), over
+    the rows of ``log_q``, ``R`` (n, K), in one pass (π_i = softmax((η log q_i + R_i)/(η + ω)))."""
+    n, K = log_q.shape
+    tau = eta + omega
+    out = np.zeros(6)
+    log_pi = np.empty(K)
+    pi = np.empty(K)
+    for i in range(n):
+        top = -np.inf
+        for j in range(K):
+            log_pi[j] = (eta * log_q[i, j] + R[i, j]) / tau
+            top = max(top, log_pi[j])
+        total = 0.0
+        for j in range(K):
+            pi[j] = np.exp(log_pi[j] - top)
+            total += pi[j]
+        log_z = top + np.log(total)
+        kl = entropy = 0.0
+        for j in range(K):
+            log_pi[j] -= log_z
+            pi[j] /= total
+            if pi[j] > 0.0:  # a term of probability 0 adds 0 (also where log q = −inf)
+                kl += pi[j] * (log_pi[j] - log_q[i, j])
+                entropy -= pi[j] * log_pi[j]
+        c11 = c12 = c22 = 0.0
+        for j in range(K):
+            if pi[j] > 0.0:
+                a = log_q[i, j] - log_pi[j] + kl  # E_π(log q − log π) = −KL
+                b = -log_pi[j] - entropy
+                c11 += pi[j] * a * a
+                c12 += pi[j] * a * b
+                c22 += pi[j] * b * b
+        out[0] += log_z
+        out[1] += kl
+        out[2] += entropy
+        out[3] += c11
+        out[4] += c12
+        out[5] += c22
+    return out
+
+
+def gating_dual_hessian(
     params: np.ndarray, log_q: np.ndarray, R: np.ndarray, epsilon: float, alpha: float
-) -> tuple[float, np.ndarray]:
-    r"""Dual of the gating layer and its gradient (docs/algorithms.md §3.2).
+) -> tuple[float, np.ndarray, np.ndarray]:
+    r"""Dual of the gating layer, its gradient and its Hessian (docs/algorithms.md §3.2).
 
     .. math::
 
         g(η, ω) = εη − αω + (η+ω)\, \mathrm{mean}_i \log \sum_j
         \exp\frac{η \log q(j|x_i) + R_j(x_i)}{η+ω},
 
-    ∂g/∂η = ε − mean_i KL(π(·|x_i)‖q(·|x_i)), ∂g/∂ω = mean_i H(π(·|x_i)) − α, at ``params`` =
+    ∂g/∂η = ε − mean_i KL(π(·|x_i)‖q(·|x_i)), ∂g/∂ω = mean_i H(π(·|x_i)) − α, and
+    ∇²g = mean_i Cov_π(·|x_i)(y, y) / (η + ω) with y = (log q − log π, −log π), at ``params`` =
     (η, ω), with ``log_q`` (n, K) = log q(j|x_i) of the old gating and ``R`` (n, K) = R_j(x_i).
+
+    Returns
+    -------
+    g : float
+    grad : array, shape (2,)
+    hess : array, shape (2, 2)
     """
     eta, omega = float(params[0]), float(params[1])
     tau = eta + omega
-    s = (eta * log_q + R) / tau
-    Z = logsumexp(s, axis=1, keepdims=True)
-    log_pi = s - Z
-    pi = np.exp(log_pi)
-    g = epsilon * eta - alpha * omega + tau * float(np.mean(Z))
-    kl = float(np.mean(np.sum(pi * (log_pi - log_q), axis=1)))
-    ent = float(np.mean(-np.sum(pi * log_pi, axis=1)))
-    return g, np.array([epsilon - kl, ent - alpha])
+    sums = _gating_dual_sums(log_q, R, eta, omega) / log_q.shape[0]
+    g = epsilon * eta - alpha * omega + tau * sums[0]
+    hess = np.array([[sums[3], sums[4]], [sums[4], sums[5]]]) / tau
+    return float(g), np.array([epsilon - sums[1], sums[2] - alpha]), hess
+
+
+def gating_dual(
+    params: np.ndarray, log_q: np.ndarray, R: np.ndarray, epsilon: float, alpha: float
+) -> tuple[float, np.ndarray]:
+    """The gating dual and its gradient (:func:`gating_dual_hessian` without the Hessian)."""
+    return gating_dual_hessian(params, log_q, R, epsilon, alpha)[:2]
 
 
 # ============================================================================ the step
@@ -216,16 +272,18 @@ def _solve_gating(
             and (params[1] <= ACTIVE_MULTIPLIER or entropy <= alpha + tol)
         )
 
-    def dual(p: np.ndarray) -> tuple[float, np.ndarray]:
-        return gating_dual(p, log_q, R, epsilon, alpha)
+    def dual(p: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        return gating_dual_hessian(p, log_q, R, epsilon, alpha)
 
     ok = False
     if np.all(np.isfinite(warm_start)):  # warm, but only if it reached the optimum
         params, _, ok = minimise_dual(
-            dual, (warm_start.copy(),), bounds, lambda p: accept(p, tight=True)
+            dual, (warm_start.copy(),), bounds, lambda p: accept(p, tight=True), newton=True
         )
     if not ok:
-        params, _, ok = minimise_dual(dual, DUAL_STARTS, bounds, accept)
+        params, _, ok = minimise_dual(dual, DUAL_STARTS, bounds, accept, newton=True)
+    if not ok:  # Newton's points fail the check: L-BFGS-B, as a second opinion
+        params, _, ok = minimise_dual(lambda p: dual(p)[:2], DUAL_STARTS, bounds, accept)
     return params if ok else None
 
 
