@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from .._math import effective_sample_size, logsumexp, normalised_exp
+from .._math import effective_sample_size, log_responsibility, normalised_exp
 from ..policy import GaussianMixturePolicy, linear_features
 from ..policy.features import triu_pairs, weighted_quadratic_features
 from ..policy.mixture import cholesky_inverse, expected_gaussian_kl, gaussian_log_density
@@ -106,7 +106,7 @@ def subpolicy_weights(
     ess : float
         The ESS of w, the starvation criterion.
     """
-    log_resp = log_joint[:, j] - logsumexp(log_joint, axis=1)
+    log_resp = log_responsibility(log_joint, j)
     top = log_resp.max()
     if not np.isfinite(top):
         return np.zeros_like(focus), 0.0
