@@ -140,6 +140,48 @@ def test_increasing_root_brackets_and_converges():
     assert increasing_root(lambda x: (x + 1.0, 1.0), 1.0, 1e-8, 1e8) == 1e-8  # below
 
 
+def test_increasing_root_jumps_to_the_bounds_end_instead_of_crawling():
+    """A root below the box (a flat positive slope: an inactive KL bound) is found at ``low`` in
+    two evaluations, and a search from ``low`` to a root in the middle of the box does not climb
+    e^3 by e^3 (the warm start of a component whose KL bound was inactive in the last update)."""
+    from ladips.learners._dual import increasing_root
+
+    calls = []
+
+    def flat(x):
+        calls.append(x)
+        return 0.4 + 1e-3 * x / (1.0 + x), 1e-3 / (1.0 + x) ** 2
+
+    assert increasing_root(flat, 0.5, 1e-8, 1e8) == 1e-8
+    assert len(calls) == 2  # 7 before
+    calls.clear()
+
+    def saturating(x):  # ξ − KL with KL → 20 ξ as x → 0 and the root at x = 2
+        calls.append(x)
+        return 1.0 - 20.0 / (1.0 + 19.0 * (x / 2.0) ** 2), 20.0 * 19.0 * x / 2.0 / (
+            1.0 + 19.0 * (x / 2.0) ** 2
+        ) ** 2
+
+    assert increasing_root(saturating, 1e-8, 1e-8, 1e8, tol=1e-12) == pytest.approx(2.0, rel=1e-10)
+    assert len(calls) <= 8  # 13 before (one e^3 step at a time from 1e-8)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_the_sub_policy_root_meets_the_slope_tolerance(seed):
+    """The root found on log ξ − log KL (subpolicy._log_kl_slope) meets |ξ − KL| ≤ root_tolerance(ξ)
+    on the reduced slope itself, for bounds ξ from 10⁻⁸ to 3."""
+    from ladips.learners._dual import root_tolerance
+
+    rng = np.random.default_rng(seed)
+    pb = random_problem(rng)
+    for xi in (1e-8, 1e-3, 0.1, 3.0):
+        pb2 = SubpolicyProblem(**{**pb.__dict__, "xi": xi})
+        solution = subpolicy._solve_factored(pb2, (rng.uniform(0.01, 10.0), 1.0), TOL)
+        assert solution is not None
+        eta = solution[1][0]
+        assert abs(pb2.reduced_slope(eta)[0]) <= root_tolerance(xi) or eta == pb2.eta_min()
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_gating_dual_hessian_matches_finite_differences_of_the_gradient(seed):
     rng = np.random.default_rng(seed)

@@ -93,7 +93,11 @@ def increasing_root(
 
     ``fun``: x -> (r(x), r′(x)), r increasing; a non-finite value (no domain there, e.g. Λ not
     positive definite) counts as the r > 0 side and is never returned. ``x0``: the start (a warm
-    start), clipped to [low, high], 0 < low < high.
+    start), clipped to [low, high], 0 < low < high. Where a Newton step from r > 0 would leave the
+    box below, ``low`` is tried next (a root at ``low``, an inactive KL bound, is then found in one
+    step instead of one step of ``MAX_LOG_STEP`` per e-fold; not so above, where a slope that is
+    flat near ``low`` would send the search to ``high``); from ``low`` (a warm start at the bound)
+    with r < 0 and a step longer than ``MAX_LOG_STEP``, the middle of the box in log x is next.
 
     Returns ``low`` if r(low) ≥ 0, ``high`` if r(high) ≤ 0, else a point with |r| ≤ ``tol`` or a
     bracket narrower than ``STEP_TOL`` (relative).
@@ -120,6 +124,12 @@ def increasing_root(
         if known_neg and known_pos and a_pos - a_neg <= STEP_TOL:
             return math.exp(a if math.isfinite(r) else a_neg)  # never a point without a value
         step = -r / (x * dr) if math.isfinite(r) and math.isfinite(dr) and dr > 0 else math.nan
+        if math.isfinite(step) and not known_neg and a + step <= lo:
+            a = lo  # Newton puts the root below the box: try its end (r(low) ≥ 0 ends the search)
+            continue
+        if a <= lo and r < 0 and not known_pos and not step <= MAX_LOG_STEP:
+            a = 0.5 * (lo + hi)  # from low up: the middle of the box in log x, not e^3 by e^3
+            continue
         step = min(max(step, -MAX_LOG_STEP), MAX_LOG_STEP) if math.isfinite(step) else math.nan
         candidate = a + step
         if (

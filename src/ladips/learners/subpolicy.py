@@ -28,6 +28,7 @@ parameters.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -437,14 +438,27 @@ def solve_subpolicy(
     return (A_new, cov_new), params, tries
 
 
+def _log_kl_slope(pb: SubpolicyProblem, eta: float) -> tuple[float, float]:
+    """The reduced slope ξ − KL at η as log ξ − log KL, and its derivative r′/KL: the same root,
+    increasing too, and nearly linear in log η where KL falls like a power of η, so that Newton's
+    first steps from a warm start land near the root instead of overshooting it (+inf where Λ is
+    not positive definite, as the slope; log(ξ/10⁻³⁰⁰) where KL ≤ 0 by round-off)."""
+    r, dr = pb.reduced_slope(eta)[:2]
+    if not math.isfinite(r):
+        return r, dr
+    kl = pb.xi - r
+    if not kl > 0:
+        return math.log(pb.xi / 1e-300), math.nan
+    return math.log(pb.xi / kl), dr / kl
+
+
 def _solve_factored(
     pb: SubpolicyProblem, warm: tuple[float, float] | np.ndarray, tol: float
 ) -> _FactoredSolution | None:
     """:func:`solve_subpolicy` with Σ′'s Cholesky factor L′ in the solution, as the check had it."""
     eta_lo = pb.eta_min()
-    eta = increasing_root(
-        lambda e: pb.reduced_slope(e)[:2], warm[0], eta_lo, ETA_MAX, root_tolerance(pb.xi)
-    )
+    tol_log = math.log1p(root_tolerance(pb.xi) / pb.xi)  # |log(ξ/KL)| ≤ this: |ξ − KL| ≤ tol
+    eta = increasing_root(functools.partial(_log_kl_slope, pb), warm[0], eta_lo, ETA_MAX, tol_log)
     fac = pb.factor(eta)  # usually the root finder's last η: the factor kept by factor()
     params = np.array([eta, pb.omega_star(fac[1], eta) if fac is not None else np.nan])
     tries, solution = 1, _checked(pb, params, tol, fac)
