@@ -94,6 +94,29 @@ def test_subpolicy_dual_hessian_matches_finite_differences_of_the_gradient(seed)
         np.testing.assert_allclose(H, H.T)
 
 
+@pytest.mark.parametrize("seed", range(20))
+def test_reduced_slope_from_the_spectrum_equals_the_two_variable_duals(seed):
+    """reduced_slope's O(d) sums over the eigenvalues of Lᵀ Q_θθ L give the slope and reduced
+    curvature that subpolicy_dual_hessian computes from a factorisation of Λ (also with a bonus,
+    whose ω is floored at b), from just above η_min to 10⁶ η_min."""
+    from ladips.learners.bonus import BonusProblem
+
+    rng = np.random.default_rng(seed)
+    pb = random_problem(rng, d=int(rng.integers(1, 16)), dx=int(rng.integers(0, 3)))
+    for problem in (pb, BonusProblem(**vars(pb), bonus=0.3)):
+        lo = problem.eta_min()
+        assert problem.reduced_slope(0.5 * lo)[0] == np.inf or lo <= 1e-8
+        for eta in lo * np.array([1.001, 1.5, 10.0, 1e3, 1e6]):
+            slope, curvature, omega = problem.reduced_slope(eta)
+            _, grad, H = subpolicy_dual_hessian(
+                np.array([eta, omega]), problem, problem.factor(eta)
+            )
+            free = omega > getattr(problem, "bonus", 0.0)
+            expected = H[0, 0] - H[0, 1] ** 2 / H[1, 1] if free else H[0, 0]
+            assert slope == pytest.approx(grad[0], rel=1e-10, abs=1e-12)
+            assert curvature == pytest.approx(expected, rel=1e-8)
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_reduced_dual_finds_the_two_variable_minimum(seed):
     """ω*(η) in closed form and the root of the reduced slope give the minimum that L-BFGS-B finds

@@ -19,7 +19,6 @@ from .subpolicy import (
     SubpolicyProblem,
     fit_quadratic_model,
     solve_subpolicy,
-    subpolicy_dual_hessian,
 )
 
 __all__ = ["BonusProblem", "clip_covariance", "more_step"]
@@ -41,16 +40,10 @@ class BonusProblem(SubpolicyProblem):
     def omega_star(self, logdet_F: float, eta: float) -> float:
         return max(super().omega_star(logdet_F, eta), self.bonus)
 
-    def reduced_slope(self, eta: float) -> tuple[float, float, float]:
-        """As :meth:`SubpolicyProblem.reduced_slope`, the curvature that of ω fixed where ω*(η)
-        is at its floor b (there ∂ω*/∂η = 0)."""
-        fac = self.factor(eta)
-        if fac is None:
-            return np.inf, np.nan, 0.0
-        omega = self.omega_star(fac[1], eta)
-        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac)
-        curvature = H[0, 0] - H[0, 1] ** 2 / H[1, 1] if omega > self.bonus else H[0, 0]
-        return float(grad[0]), float(curvature), omega
+    def _omega_free(self, omega: float) -> bool:
+        """ω*(η) moves with η only above its floor b (there ∂ω*/∂η = 0): the curvature of
+        :meth:`~SubpolicyProblem.reduced_slope` is that of ω fixed at the floor."""
+        return omega > self.bonus
 
 
 def more_step(

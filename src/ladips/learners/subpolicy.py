@@ -204,6 +204,10 @@ _LAST_FACTOR: list[tuple[Any, float, Any]] = [(None, np.nan, None)]
 a hit needs the same problem object, so a problem built from another's fields never sees its F)."""
 
 
+_LAST_SPECTRUM: list[tuple[Any, Any]] = [(None, None)]
+"""(problem, spectrum) of the last :meth:`SubpolicyProblem.spectrum` (one entry, as ``_LAST_FACTOR``)."""
+
+
 @functools.lru_cache(maxsize=16)
 def _identity(d: int) -> np.ndarray:
     """The identity (d, d), read-only (cached: the root finder solves with it at every step)."""
@@ -263,8 +267,24 @@ class SubpolicyProblem:
     def eta_min(self) -> float:
         """Smallest η for which Λ = ηP − 2Q_θθ is positive definite (with a margin)."""
         # Λ ≻ 0 iff η > 2 max μ, μ the eigenvalues of Q_θθ v = μ P v, i.e. of Lᵀ Q_θθ L (Σ = L Lᵀ)
-        mu = np.linalg.eigvalsh(self.chol.T @ self.Qtt @ self.chol).max()
+        mu = self.spectrum()[0].max()
         return max(1e-8, 2.0 * mu * (1.0 + 1e-6) + 1e-10) if mu > 0 else 1e-8
+
+    def spectrum(self) -> tuple[np.ndarray, np.ndarray]:
+        """μ (d,), the eigenvalues of Lᵀ Q_θθ L = V diag(μ) Vᵀ (Σ = L Lᵀ), and c (d,) = diag(B C Bᵀ)
+        with B = (L V)ᵀ G: then F = Λ⁻¹ = W diag(1/(η − 2μ)) Wᵀ with W = L V for every η, and the
+        dual's η-terms are sums over k of powers of 1/(η − 2μ_k) (:meth:`reduced_slope`).
+
+        The last result is kept (for this problem object), as :meth:`factor`'s.
+        """
+        last = _LAST_SPECTRUM[0]
+        if last[0] is self:
+            return last[1]
+        mu, V = np.linalg.eigh(self.chol.T @ self.Qtt @ self.chol)
+        B = (self.chol @ V).T @ self.G
+        spectrum = mu, np.sum((B @ self.C) * B, axis=1)
+        _LAST_SPECTRUM[0] = (self, spectrum)
+        return spectrum
 
     def factor(self, eta: float) -> tuple[np.ndarray, float] | None:
         """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite.
@@ -292,14 +312,33 @@ class SubpolicyProblem:
 
     def reduced_slope(self, eta: float) -> tuple[float, float, float]:
         """The reduced dual g̃(η) = min_ω g(η, ω): its slope ξ − KL at (η, ω*(η)), its curvature, and
-        ω*(η). The slope increases with η (g̃ is convex); +inf where Λ is not positive definite."""
-        fac = self.factor(eta)
-        if fac is None:
+        ω*(η). The slope increases with η (g̃ is convex); +inf where Λ is not positive definite.
+
+        From :meth:`spectrum` in O(d) per η: with f_k = 1/(η − 2μ_k), log|F| = log|Σ| − Σ log(η −
+        2μ_k), tr(PF) = Σ f_k, tr(GᵀFG C) = Σ f_k c_k, tr(Dᵀ P D C) = Σ f_k² c_k (D = FG),
+        tr(PF PF) = Σ f_k², tr(Dᵀ P F P D C) = Σ f_k³ c_k: the terms of :func:`subpolicy_dual_hessian`
+        without a factorisation of Λ.
+        """
+        mu, c = self.spectrum()
+        lam = eta - 2.0 * mu
+        if not np.all(lam > 0):
             return np.inf, np.nan, 0.0
-        omega = self.omega_star(fac[1], eta)
-        _, grad, H = subpolicy_dual_hessian(np.array([eta, omega]), self, fac, value=False)
-        curvature = H[0, 0] - H[0, 1] ** 2 / H[1, 1] if omega > 0 else H[0, 0]
-        return float(grad[0]), float(curvature), omega
+        f = 1.0 / lam
+        d = lam.shape[0]
+        logdet_F = self.logdet_cov - float(np.sum(np.log(lam)))
+        omega = self.omega_star(logdet_F, eta)
+        tau = eta + omega
+        tr_pf, f2 = float(np.sum(f)), f * f
+        kl = 0.5 * (tau * tr_pf + float(f2 @ c) - d - d * np.log(tau) - logdet_F + self.logdet_cov)
+        h_ww = d / (2.0 * tau)
+        h_ew = h_ww - 0.5 * tr_pf
+        h_ee = h_ww - tr_pf + 0.5 * tau * float(np.sum(f2)) + float((f2 * f) @ c)
+        curvature = h_ee - h_ew**2 / h_ww if self._omega_free(omega) else h_ee
+        return float(self.xi - kl), float(curvature), omega
+
+    def _omega_free(self, omega: float) -> bool:
+        """Whether ω*(η) is above its floor 0 (then it moves with η: the reduced curvature)."""
+        return omega > 0
 
     def solve(
         self, eta: float, omega: float, factor: tuple[np.ndarray, float] | None = None
