@@ -17,6 +17,7 @@ check of the bounds on the result — holds.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -217,7 +218,7 @@ def box_newton(
         grad = (float(grad_a[0]), float(grad_a[1]))
         if not (math.isfinite(grad[0]) and math.isfinite(grad[1])):
             break
-        free = tuple(_free(x[i], grad[i], lo[i], hi[i]) for i in (0, 1))
+        free = (_free(x[0], grad[0], lo[0], hi[0]), _free(x[1], grad[1], lo[1], hi[1]))
         if all(abs(grad[i]) <= tol for i in (0, 1) if free[i]):
             break
         d = _newton_direction(grad, hess, free)
@@ -304,11 +305,9 @@ def minimise_dual(
         Whether ``x`` was accepted.
     """
     lower, upper = _limits(bounds)
+    solve: Callable[[np.ndarray], np.ndarray | None]
     if newton:
-
-        def solve(x0: np.ndarray) -> np.ndarray | None:
-            return box_newton(fun, x0, lower, upper)
-
+        solve = functools.partial(box_newton, fun, lower=lower, upper=upper)
     else:
         solve = _lbfgsb(fun, bounds)
     last = None
