@@ -664,19 +664,14 @@ class ComponentStart:
         component j has the expert and the group j mod G.
         """
         means = check_array(context_means, "context_means", (None, self.context_mean_loc.shape[0]))
-        K = means.shape[0]
-        if self.n_groups == 1:
-            A, cov, groups = self.expert_A[None], self.expert_cov[None], None
-            index = np.zeros(K, dtype=np.int64)
-        else:
-            A, cov = self.expert_A, self.expert_cov
-            index = groups = (int(first) + np.arange(K)) % self.n_groups
+        K, (d, dc1) = means.shape[0], self.expert_shape
+        index = (int(first) + np.arange(K)) % self.n_groups
         return LocalExpertsPolicy(
-            A=A[index],
-            cov=cov[index],
+            A=self.expert_A.reshape(-1, d, dc1)[index],
+            cov=self.expert_cov.reshape(-1, d, d)[index],
             context_mean=means,
             context_cov=np.broadcast_to(self.context_cov, (K, *self.context_cov.shape)),
-            groups=groups,
+            groups=index if self.n_groups > 1 else None,
         )
 
 

@@ -38,7 +38,7 @@ from .._validation import check_array, check_count, check_positive, check_rng
 from ..policy import GaussianMixturePolicy
 from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
 from . import obstacle_draw as _draw
-from .protocol import SummaryMetric
+from .protocol import SummaryMetric, outside_bounds
 
 __all__ = [
     "CONTEXT_BOUNDS",
@@ -241,8 +241,7 @@ class PlanarObstacle:
     def outside(self, contexts: np.ndarray) -> np.ndarray:
         """bool (n,): a coordinate of the target lies outside the box (the bounds are inside)."""
         contexts = check_array(contexts, "contexts", (None, self.dim_context))
-        low, high = self.context_bounds
-        return np.any((contexts < low) | (contexts > high), axis=1)
+        return outside_bounds(contexts, self.context_bounds)
 
     def evaluate_details(
         self, contexts: np.ndarray, thetas: np.ndarray, components: np.ndarray | None = None

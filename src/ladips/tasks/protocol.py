@@ -73,6 +73,7 @@ __all__ = [
     "Scene",
     "SummaryMetric",
     "Task",
+    "outside_bounds",
 ]
 
 REWARD_AXES = ("linear", "log-negative", "symlog")
@@ -306,6 +307,13 @@ class DeclaresContextBounds(Protocol):
     """
 
     context_bounds: np.ndarray
+
+
+def outside_bounds(contexts: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """bool (n,): a coordinate of the context (row of ``contexts`` (n, dx)) lies outside the box
+    ``bounds`` (2, dx) of a :class:`DeclaresContextBounds` task (the bounds are inside)."""
+    low, high = bounds
+    return np.any((contexts < low) | (contexts > high), axis=1)
 
 
 @runtime_checkable

@@ -30,6 +30,8 @@ def test_interface_and_protocols(task: ArrivalTableTennis) -> None:
     assert isinstance(task, DeclaresContextBounds) and isinstance(task, ProvidesLocalExperts)
     policy = task.initial_local_experts(3, np.random.default_rng(0))
     np.testing.assert_array_equal(check_curriculum_task(task, policy), [[-1.0], [1.0]])
+    # the Gymnasium observation box is the context box, not the velocity task's
+    np.testing.assert_array_equal([task.context_low, task.context_high], [[-1.0], [1.0]])
     contexts = task.sample_contexts(500, np.random.default_rng(1))
     assert contexts.shape == (500, 1) and np.all(np.abs(contexts) <= 1)
     np.testing.assert_array_equal(

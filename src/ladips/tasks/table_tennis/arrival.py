@@ -37,6 +37,7 @@ import numpy as np
 from ..._validation import check_array, check_positive, check_rng
 from ...policy.local_experts import ComponentStart, LocalExpertsPolicy
 from .._options import Simulator
+from ..protocol import outside_bounds
 from .task import TableTennis
 
 __all__ = ["ArrivalTableTennis"]
@@ -102,6 +103,10 @@ class ArrivalTableTennis(TableTennis):
     def __repr__(self) -> str:
         return f"ArrivalTableTennis(simulator={self.simulator!r})"
 
+    def _context_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``context_low``, ``context_high`` (the Gymnasium observation box): [−1, 1]."""
+        return _BOUNDS[0], _BOUNDS[1]
+
     # ------------------------------------------------------------------ contexts
 
     def sample_contexts(self, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -112,12 +117,12 @@ class ArrivalTableTennis(TableTennis):
 
     def outside(self, contexts: np.ndarray) -> np.ndarray:
         """bool (n,): the offset lies outside [−1, 1]."""
-        contexts = check_array(contexts, "contexts", (None, 1))
-        return np.abs(contexts[:, 0]) > 1.0
+        return outside_bounds(check_array(contexts, "contexts", (None, 1)), self.context_bounds)
 
     def arrival_of(self, contexts: np.ndarray) -> np.ndarray:
         """The arrival points (n, 3) of offsets (n, 1), clipped to the box."""
-        u = np.clip(check_array(contexts, "contexts", (None, 1))[:, 0], -1.0, 1.0)
+        low, high = self.context_bounds
+        u = np.clip(check_array(contexts, "contexts", (None, 1)), low, high)[:, 0]
         arrival = np.tile(self.racket_start, (u.shape[0], 1))
         arrival[:, 0] += u * self.arrival_range[0]
         return arrival
