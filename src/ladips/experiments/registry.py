@@ -684,8 +684,9 @@ def _register_arrival_table_tennis() -> None:
     # context is the arrival offset u ∈ [−1, 1], a box SVSL can choose its contexts in; a
     # component's stroke is its index mod 2, so no component is removed at the end
     # (remove_threshold = 0); 8 components × 100 iterations (53,312 rollouts); β = 0.2 as on the
-    # obstacle reacher and expert steps of KL 0.05 instead of the authors' 0.01 (three seeds each,
-    # final policy reward: β = 1 −0.30 … −0.40, β = 0.2 −0.17; with ε_θ = 0.05 −0.04 … −0.05)
+    # obstacle reacher and expert steps of KL 0.05 instead of the authors' 0.01 (final average
+    # reward of `ladips run table-tennis-arrival --algo svsl --trials 3`: β = 1 and ε_θ = 0.01
+    # −0.389, β = 0.2 and 0.01 −0.164, 0.05 −0.044, 0.1 −0.052; docs/design-notes.md)
     svsl = {
         "n_additions": 7,
         "iterations_per_component": 100,
