@@ -127,6 +127,22 @@ class Cluster:
 
         return sum(1 for node in ray.nodes() if node["Alive"])
 
+    def replace_worker(self) -> None:
+        """Start a new worker node after :meth:`kill_worker` and wait until the cluster has marked
+        the killed one dead (its missed health checks take Ray some seconds), so that a later test
+        sees two nodes and two CPUs, not three."""
+        import ray
+
+        from ladips.experiments.ray_executor import RayExecutor
+
+        self.worker = self.start_worker()
+        with RayExecutor(address=self.address):  # connects on loopback, disconnects after
+            deadline = time.monotonic() + 120
+            while (self.alive_nodes(), ray.cluster_resources().get("CPU", 0)) != (2, 2):
+                if time.monotonic() > deadline:
+                    pytest.fail(f"the cluster did not settle on two nodes: {ray.nodes()}")
+                time.sleep(0.5)
+
     def stop(self) -> None:
         for session in self.groups:
             _kill_session(session, signal.SIGTERM)

@@ -174,7 +174,7 @@ def test_a_worker_node_killed_mid_sweep_costs_only_its_trial_progress(cluster, t
         progress=False,
     )
     watcher.join()
-    cluster.worker = cluster.start_worker()  # for any later test
+    cluster.replace_worker()  # for any later test
     assert killed.is_set(), "no trial ran on the worker node"
     assert (outcome.completed, outcome.failed) == (4, {})
     for point in sweep.points:
