@@ -180,24 +180,22 @@ def test_kept_factor_is_the_problems_own():
     np.testing.assert_array_equal(fresh[0], first[0])
 
 
-def test_gram_on_the_transpose_and_in_place_factorisation_give_the_same_numbers():
-    from scipy.linalg.blas import dsyrk
+def test_in_place_factorisation_of_a_fortran_gram_matrix_gives_the_same_numbers():
     from scipy.linalg.lapack import dpotrf, dpotrs
 
-    from ladips.learners._regression import ridge_solve, weighted_gram
+    from ladips.learners._regression import ridge_solve
+    from ladips.policy.features import weighted_quadratic_gram
 
     rng = np.random.default_rng(9)
-    rphi = rng.standard_normal((500, 153)) * rng.random(500)[:, None]
-    gram = weighted_gram(rphi)
-    np.testing.assert_array_equal(np.tril(gram), np.tril(dsyrk(1.0, rphi, trans=1, lower=1)))
-    rhs = rng.standard_normal(153)
-    reg = np.array(gram, order="C")  # the former path: a C copy, factorised in a Fortran copy
+    z, w = rng.standard_normal((500, 16)), rng.random(500)
+    gram, rhs = weighted_quadratic_gram(z, w / w.sum(), rng.standard_normal(500))
+    assert gram.flags.f_contiguous
+    reg = np.array(gram, order="C")  # the plain path: a C copy, factorised in a Fortran copy
     reg[np.arange(1, 153), np.arange(1, 153)] += 1e-6
     expected = dpotrs(dpotrf(reg, lower=1, clean=0)[0], rhs, lower=1)[0]
     np.testing.assert_array_equal(ridge_solve(gram, rhs, 1e-6), expected)
     # a singular system: least squares on the matrix as it was before the failed factorisation
-    singular = weighted_gram(np.repeat(rphi[:, :3], 2, axis=1))
-    rhs = rng.standard_normal(6)
+    singular, rhs = weighted_quadratic_gram(np.repeat(z[:, :1], 2, axis=1), w, z[:, 0])
     full = np.tril(singular) + np.tril(singular, -1).T
     np.testing.assert_array_equal(
         ridge_solve(singular, rhs, 0.0), np.linalg.lstsq(full, rhs, rcond=None)[0]

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import LinAlgError
-from scipy.linalg.blas import dsyrk
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from .._math import log_softmax, weighted_outer_sums
@@ -19,7 +18,6 @@ __all__ = [
     "ridge_solve",
     "standardise_columns",
     "unstandardise",
-    "weighted_gram",
     "weighted_linear_gaussian",
     "weighted_moments",
     "weighted_softmax_regression",
@@ -49,16 +47,6 @@ def weighted_moments(
     return mean, scale
 
 
-def weighted_gram(root_weighted: np.ndarray) -> np.ndarray:
-    """Φᵀ diag(w) Φ from Φ·√w (n, F), by BLAS ``syrk`` (half the work of a product).
-
-    Only the lower triangle is filled: :func:`ridge_solve` reads nothing else. ``syrk`` on the
-    transpose (trans = 0) reads a C-ordered Φ·√w as the Fortran array it is without a copy (20 %
-    faster for 500 × 153); the lower triangle is the same bit for bit as with trans = 1.
-    """
-    return dsyrk(1.0, root_weighted.T, trans=0, lower=1)
-
-
 def ridge_solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
     """β (..., F) of (G + ridge·I′) β = b, I′ the identity without its first (intercept) entry.
 
@@ -66,10 +54,11 @@ def ridge_solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
     fit only the lower triangle is read); ``rhs`` (..., F) = Φᵀ diag(w) y.
     """
     F = gram.shape[-1]
-    reg = gram.copy(order="K")  # Fortran-ordered as syrk returns it: LAPACK factorises it in place
+    reg = gram.copy(order="K")  # a Fortran-ordered Gram matrix (weighted_quadratic_gram) stays so:
+    # LAPACK factorises it in place
     diagonal = np.arange(1, F)
     reg[..., diagonal, diagonal] += ridge  # not the intercept
-    if reg.ndim == 2:  # the lower triangle is enough (weighted_gram fills nothing else)
+    if reg.ndim == 2:  # the lower triangle is enough
         chol, info = dpotrf(reg, lower=1, clean=0, overwrite_a=1)
         if info == 0:
             return dpotrs(chol, rhs, lower=1)[0]

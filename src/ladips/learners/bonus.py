@@ -37,13 +37,11 @@ class BonusProblem(SubpolicyProblem):
 
     bonus: float = 0.0
 
-    def omega_star(self, logdet_F: float, eta: float) -> float:
-        return max(super().omega_star(logdet_F, eta), self.bonus)
-
-    def _omega_free(self, omega: float) -> bool:
-        """ω*(η) moves with η only above its floor b (there ∂ω*/∂η = 0): the curvature of
-        :meth:`~SubpolicyProblem.reduced_slope` is that of ω fixed at the floor."""
-        return omega > self.bonus
+    @property
+    def omega_floor(self) -> float:
+        """b: ω*(η) moves with η only above it (there ∂ω*/∂η = 0), so the curvature of
+        :meth:`~SubpolicyProblem.reduced_slope` at the floor is that of ω fixed."""
+        return self.bonus
 
 
 def more_step(

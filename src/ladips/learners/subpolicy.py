@@ -33,14 +33,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from .._math import effective_sample_size, log_responsibility, normalised_exp
 from ..policy import GaussianMixturePolicy, linear_features
-from ..policy.features import triu_pairs, weighted_quadratic_features
+from ..policy.features import triu_pairs, weighted_quadratic_gram
 from ..policy.mixture import cholesky_inverse, expected_gaussian_kl, gaussian_log_density
 from ._dual import DUAL_STARTS, ETA_MAX, increasing_root, minimise_dual, root_tolerance
-from ._regression import ridge_solve, weighted_gram, weighted_moments
+from ._regression import ridge_solve, weighted_moments
 from .base import Batch, core_metrics
 
 __all__ = [
@@ -180,10 +181,8 @@ def fit_quadratic_model(
     mr, sr = weighted_moments(rewards, w, reference=ref_r)
     zs = (z - m) / s
     rs = (rewards - mr) / sr
-    root_w = np.sqrt(w)
-    rphi = weighted_quadratic_features(zs, root_w)  # Φ·√w: Gram matrix and right-hand sides
-    gram = weighted_gram(rphi)
-    beta = ridge_solve(gram, rphi.T @ (root_w * rs), ridge)
+    gram, rhs = weighted_quadratic_gram(zs, w, rs)
+    beta = ridge_solve(gram, rhs, ridge)
     a, b = triu_pairs(dz)
     Qs = np.zeros((dz, dz))
     Qs[a, b] = beta[1 + dz :]
@@ -191,7 +190,8 @@ def fit_quadratic_model(
     lam, V = np.linalg.eigh(Qs)
     Qs = (V * np.minimum(lam, 0.0)) @ V.T
     resid = rs - np.sum((zs @ Qs) * zs, axis=1)
-    lin = ridge_solve(gram[: 1 + dz, : 1 + dz], rphi[:, : 1 + dz].T @ (root_w * resid), ridge)
+    w_resid = w * resid
+    lin = ridge_solve(gram[: 1 + dz, : 1 + dz], np.append(w_resid.sum(), w_resid @ zs), ridge)
     # back to z: zs = (z − m)/s
     Q = Qs / np.outer(s, s)
     linear = lin[1:] / s - 2.0 * Q @ m
@@ -214,6 +214,41 @@ def _identity(d: int) -> np.ndarray:
     eye = np.eye(d)
     eye.setflags(write=False)
     return eye
+
+
+@njit(cache=True)
+def _reduced_slope(
+    mu: np.ndarray,
+    c: np.ndarray,
+    eta: float,
+    xi: float,
+    beta: float,
+    logdet_cov: float,
+    floor: float,
+) -> tuple[float, float, float]:
+    """:meth:`SubpolicyProblem.reduced_slope` from the spectrum (μ, c), compiled: one pass over k."""
+    d = mu.shape[0]
+    sum_log = tr_pf = f2_sum = f2_c = f3_c = 0.0
+    for k in range(d):
+        lam = eta - 2.0 * mu[k]
+        if not lam > 0.0:
+            return np.inf, np.nan, 0.0
+        f = 1.0 / lam
+        sum_log += np.log(lam)
+        tr_pf += f
+        f2_sum += f * f
+        f2_c += f * f * c[k]
+        f3_c += f * f * f * c[k]
+    logdet_f = logdet_cov - sum_log
+    tau = np.exp((2.0 * beta - logdet_f - d * (_LOG_2PI + 1.0)) / d)
+    omega = max(tau - eta, 0.0, floor)  # SubpolicyProblem.omega_star
+    tau = eta + omega
+    kl = 0.5 * (tau * tr_pf + f2_c - d - d * np.log(tau) - logdet_f + logdet_cov)
+    h_ww = d / (2.0 * tau)
+    h_ew = h_ww - 0.5 * tr_pf
+    h_ee = h_ww - tr_pf + 0.5 * tau * f2_sum + f3_c
+    curvature = h_ee - h_ew * h_ew / h_ww if omega > floor else h_ee
+    return xi - kl, curvature, omega
 
 
 @dataclass(frozen=True)
@@ -303,12 +338,17 @@ class SubpolicyProblem:
         _LAST_FACTOR[0] = (self, eta, fac)
         return fac
 
+    @property
+    def omega_floor(self) -> float:
+        """The least ω of the reduced dual: 0 (an entropy bonus raises it: ``BonusProblem``)."""
+        return 0.0
+
     def omega_star(self, logdet_F: float, eta: float) -> float:
         """The ω that minimises the dual for this η: H(π_j) = ½ log|2πe (η+ω) F| = β in closed form,
-        τ = exp((2β − log|F| − d(log 2π + 1))/d), ω = max(τ − η, 0)."""
+        τ = exp((2β − log|F| − d(log 2π + 1))/d), ω = max(τ − η, 0, :attr:`omega_floor`)."""
         d = self.A.shape[0]
-        tau = np.exp((2.0 * self.beta - logdet_F - d * (_LOG_2PI + 1.0)) / d)
-        return max(float(tau) - eta, 0.0)
+        tau = math.exp((2.0 * self.beta - logdet_F - d * (_LOG_2PI + 1.0)) / d)
+        return max(tau - eta, 0.0, self.omega_floor)
 
     def reduced_slope(self, eta: float) -> tuple[float, float, float]:
         """The reduced dual g̃(η) = min_ω g(η, ω): its slope ξ − KL at (η, ω*(η)), its curvature, and
@@ -317,28 +357,13 @@ class SubpolicyProblem:
         From :meth:`spectrum` in O(d) per η: with f_k = 1/(η − 2μ_k), log|F| = log|Σ| − Σ log(η −
         2μ_k), tr(PF) = Σ f_k, tr(GᵀFG C) = Σ f_k c_k, tr(Dᵀ P D C) = Σ f_k² c_k (D = FG),
         tr(PF PF) = Σ f_k², tr(Dᵀ P F P D C) = Σ f_k³ c_k: the terms of :func:`subpolicy_dual_hessian`
-        without a factorisation of Λ.
+        without a factorisation of Λ. Above the floor of ω, ω*(η) moves with η and the curvature
+        is the reduced one; at the floor it is that of ω fixed (∂ω*/∂η = 0).
         """
         mu, c = self.spectrum()
-        lam = eta - 2.0 * mu
-        if not np.all(lam > 0):
-            return np.inf, np.nan, 0.0
-        f = 1.0 / lam
-        d = lam.shape[0]
-        logdet_F = self.logdet_cov - float(np.sum(np.log(lam)))
-        omega = self.omega_star(logdet_F, eta)
-        tau = eta + omega
-        tr_pf, f2 = float(np.sum(f)), f * f
-        kl = 0.5 * (tau * tr_pf + float(f2 @ c) - d - d * np.log(tau) - logdet_F + self.logdet_cov)
-        h_ww = d / (2.0 * tau)
-        h_ew = h_ww - 0.5 * tr_pf
-        h_ee = h_ww - tr_pf + 0.5 * tau * float(np.sum(f2)) + float((f2 * f) @ c)
-        curvature = h_ee - h_ew**2 / h_ww if self._omega_free(omega) else h_ee
-        return float(self.xi - kl), float(curvature), omega
-
-    def _omega_free(self, omega: float) -> bool:
-        """Whether ω*(η) is above its floor 0 (then it moves with η: the reduced curvature)."""
-        return omega > 0
+        return _reduced_slope(
+            mu, c, float(eta), self.xi, self.beta, self.logdet_cov, self.omega_floor
+        )
 
     def solve(
         self, eta: float, omega: float, factor: tuple[np.ndarray, float] | None = None

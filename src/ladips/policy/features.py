@@ -22,7 +22,7 @@ __all__ = [
     "n_quadratic_features",
     "quadratic_features",
     "triu_pairs",
-    "weighted_quadratic_features",
+    "weighted_quadratic_gram",
 ]
 
 
@@ -71,41 +71,159 @@ def quadratic_features(contexts: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
-def _weighted_quadratic_kernel(x: np.ndarray, scale: np.ndarray, out: np.ndarray) -> None:
-    n, d = x.shape
-    for i in range(n):
-        si = scale[i]
-        out[i, 0] = si
-        col = 1 + d
-        for a in range(d):
-            xa = x[i, a]
-            out[i, 1 + a] = xa * si
-            for b in range(a, d):
-                out[i, col] = (xa * x[i, b]) * si
-                col += 1
+_SUMS = {"reassoc", "contract"}
+"""numba fastmath flags of the moment sums: reordered and fused sums (vectorised over the samples),
+no assumptions about NaN or inf, so that non-finite inputs stay non-finite."""
 
 
-def weighted_quadratic_features(x: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """``quadratic_features(x) * scale[:, None]`` in one pass (the same numbers, bit for bit).
+@njit(cache=True, fastmath=_SUMS)
+def _products(zT: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pair products p_k = z_a z_b (k = (a, b) in row-major order) and the rows
+    [w z_a for a < d; w p_k for every k], samples along the rows."""
+    d, n = zT.shape
+    pT = np.empty((d * (d + 1) // 2, n))
+    rows = np.empty((d + pT.shape[0], n))
+    k = 0
+    for a in range(d):
+        za = zT[a]
+        for i in range(n):
+            rows[a, i] = w[i] * za[i]
+        for b in range(a, d):
+            zb, pk, uk = zT[b], pT[k], rows[d + k]
+            for i in range(n):
+                v = za[i] * zb[i]
+                pk[i] = v
+                uk[i] = w[i] * v
+            k += 1
+    return pT, rows
 
-    The reward models' fits need the features times √w; building them in one compiled loop costs a
-    fifth of the two numpy passes for the 500 × 153 arrays of a reaching update.
+
+@njit(cache=True, inline="always")
+def _put(out: np.ndarray, at: tuple[int, int, int, int], t: int, va: float, vb: float) -> None:
+    s0, s1, start0, start1 = at
+    out[s0 + t - start0] = va
+    if t >= start1:
+        out[s1 + t - start1] = vb
+
+
+@njit(cache=True, fastmath=_SUMS)
+def _row_pair(
+    u0: np.ndarray, u1: np.ndarray, pT: np.ndarray, at: tuple[int, int, int, int], out: np.ndarray
+) -> None:
+    """With ``at`` = (s0, s1, start0, start1), start1 ≥ start0: out[s0 + t − start0] = u0 · p_t for
+    t ≥ start0 and out[s1 + t − start1] = u1 · p_t for t ≥ start1, both rows against four columns
+    at a time (eight sums in registers)."""
+    P, n = pT.shape
+    t = at[2]
+    while t + 4 <= P:
+        p0, p1, p2, p3 = pT[t], pT[t + 1], pT[t + 2], pT[t + 3]
+        a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = 0.0
+        for i in range(n):
+            x, y = u0[i], u1[i]
+            a0 += x * p0[i]
+            a1 += x * p1[i]
+            a2 += x * p2[i]
+            a3 += x * p3[i]
+            b0 += y * p0[i]
+            b1 += y * p1[i]
+            b2 += y * p2[i]
+            b3 += y * p3[i]
+        _put(out, at, t, a0, b0)
+        _put(out, at, t + 1, a1, b1)
+        _put(out, at, t + 2, a2, b2)
+        _put(out, at, t + 3, a3, b3)
+        t += 4
+    for last in range(t, P):
+        a0 = b0 = 0.0
+        for i in range(n):
+            a0 += u0[i] * pT[last, i]
+            b0 += u1[i] * pT[last, i]
+        _put(out, at, last, a0, b0)
+
+
+@njit(cache=True, fastmath=_SUMS)
+def _moments_kernel(
+    zT: np.ndarray, w: np.ndarray, y: np.ndarray, plan: np.ndarray, out: np.ndarray, rhs: np.ndarray
+) -> None:
+    pT, rows = _products(zT, w)
+    out[0], rhs[0] = np.sum(w), np.sum(w * y)
+    for r in range(rows.shape[0]):  # degrees 1 and 2: the rows w z_a and w p_k summed
+        out[1 + r], rhs[1 + r] = np.sum(rows[r]), np.sum(rows[r] * y)
+    for q in range(plan.shape[0]):  # degrees 3 and 4: w z_a p_t and w p_k p_t
+        r0, r1, s0, s1, start0, start1 = plan[q]
+        _row_pair(rows[r0], rows[r1], pT, (s0, s1, start0, start1), out)
+
+
+@functools.lru_cache(maxsize=16)
+def _moment_plan(d: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """For d variables: the row pairs of :func:`_moments_kernel` (rows [w z; w p] of ``_products``,
+    each against the pairs p_t from its start on), the index (F, F) of each Gram entry in the moment
+    vector, and the vector's length C(d + 4, 4).
+
+    The moment vector holds each monomial of degree ≤ 4 once: 1, z_a, p_k (= z_a z_b, a ≤ b), then
+    z_a z_c z_e (a ≤ c ≤ e) as z_a · p_t, t = (c, e), and z_a z_b z_c z_e (a ≤ b ≤ c ≤ e) as
+    p_k · p_t, k = (a, b), t = (c, e), each in the order of its first factor.
+    """
+    pairs = [(a, b) for a in range(d) for b in range(a, d)]
+    first = {(a, b): k for k, (a, b) in enumerate(pairs)}
+    index: dict[tuple[int, ...], int] = {(): 0} | {(a,): 1 + a for a in range(d)}
+    index |= {pair: 1 + d + k for k, pair in enumerate(pairs)}
+    # a row against the pairs (c, e) with c ≥ its last variable: the monomials in sorted order
+    rows: list[tuple[tuple[int, ...], int]] = [((a,), first[a, a]) for a in range(d)]
+    rows += [(pair, first[pair[1], pair[1]]) for pair in pairs]
+    segments, size = [], len(index)
+    for monomial, start in rows:
+        segments.append(size)
+        for c, e in pairs[start:]:
+            index[(*monomial, c, e)] = size
+            size += 1
+    plan, r = [], 0
+    starts = [start for _, start in rows]
+    while r < len(rows):  # pair a row with the next if that one starts no earlier
+        r1 = r + 1 if r + 1 < len(rows) and starts[r + 1] >= starts[r] else r
+        plan.append((r, r1, segments[r], segments[r1], starts[r], starts[r1]))
+        r = r1 + 1
+    features = [(), *((a,) for a in range(d)), *pairs]
+    gram_index = np.array(
+        [[index[tuple(sorted(f + g))] for g in features] for f in features], dtype=np.intp
+    )
+    return np.array(plan, dtype=np.int64).reshape(-1, 6), gram_index, size
+
+
+def weighted_quadratic_gram(
+    x: np.ndarray, weights: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Φᵀ diag(w) Φ and Φᵀ diag(w) y of the quadratic features Φ = ``quadratic_features(x)``.
+
+    Every Gram entry is a weighted moment Σ_i w_i x_i^α of degree |α| ≤ 4, and most appear several
+    times (each of the C(d + 3, 4) fourth moments in up to six entries): the C(d + 4, 4) distinct
+    ones are summed once, in a compiled pass over the samples, and spread to the matrix. For
+    d = 16, n = 500 (a reaching update's reward model) that is 2.4 times fewer multiplications than
+    the Gram product of the 500 × 153 features and half its time (docs/design-notes.md).
 
     Parameters
     ----------
     x : array, shape (n, d)
-    scale : array, shape (n,)
+    weights, y : arrays, shape (n,)
 
     Returns
     -------
-    features : array, shape (n, 1 + d + d(d+1)/2)
+    gram : array, shape (F, F)
+        Symmetric (F = 1 + d + d(d+1)/2; Fortran-ordered, for LAPACK).
+    rhs : array, shape (F,)
     """
-    x = np.ascontiguousarray(_as_2d(x, "x"))
-    scale = np.ascontiguousarray(scale, dtype=float)
-    out = np.empty((x.shape[0], n_quadratic_features(x.shape[1])))
-    _weighted_quadratic_kernel(x, scale, out)
-    return out
+    x = _as_2d(x, "x")
+    plan, gram_index, size = _moment_plan(x.shape[1])
+    moments, rhs = np.empty(size), np.empty(gram_index.shape[0])
+    _moments_kernel(
+        np.ascontiguousarray(x.T),
+        np.ascontiguousarray(weights, dtype=float),
+        np.ascontiguousarray(y, dtype=float),
+        plan,
+        moments,
+        rhs,
+    )
+    return moments[gram_index].T, rhs  # symmetric: the transpose of the C array
 
 
 def linear_features(contexts: np.ndarray) -> np.ndarray:
