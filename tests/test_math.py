@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import special
 
-from ladips._math import log_responsibility, log_softmax, logsumexp
+from ladips._math import log_softmax, logsumexp, responsibility_weights
 
 
 @pytest.mark.parametrize("axis", [None, 0, 1])
@@ -26,15 +26,23 @@ def test_log_softmax_matches_scipy():
 
 
 @pytest.mark.parametrize("order", ["C", "F"])
-def test_log_responsibility_matches_scipy(order):
-    a = np.random.default_rng(2).standard_normal((300, 7)) * 300
-    a[2, :] = -np.inf  # no component: responsibility 0 (log −inf)
+@pytest.mark.parametrize("power", [1.0, 0.5, 0.0])
+def test_responsibility_weights_match_scipy(order, power):
+    rng = np.random.default_rng(2)
+    a = rng.standard_normal((300, 7)) * 300
+    a[2, :] = -np.inf  # no component: responsibility 0
     a[3, 1] = a[4, 5] = -np.inf  # outside one component's group
     a = np.asarray(a, order=order)
+    scale = rng.random(300)
     for j in range(7):
-        got = log_responsibility(a, j)
+        got, total = responsibility_weights(a, j, power, scale)
         with np.errstate(divide="ignore", invalid="ignore"):
-            ref = a[:, j] - special.logsumexp(a, axis=1)
-        ref[2] = -np.inf
-        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
-        assert np.array_equal(np.isneginf(got), np.isneginf(ref))
+            log_resp = a[:, j] - special.logsumexp(a, axis=1)
+        log_resp[2] = -np.inf
+        finite = np.isfinite(log_resp)
+        ref = np.zeros(300)
+        ref[finite] = np.exp(power * (log_resp[finite] - log_resp[finite].max())) * scale[finite]
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-300)
+        assert np.array_equal(got == 0, ref == 0) and total == pytest.approx(ref.sum(), rel=1e-13)
+    none, total = responsibility_weights(np.full((4, 2), -np.inf), 0, 1.0, np.ones(4))
+    assert total == 0.0 and not none.any()

@@ -8,10 +8,10 @@ from numba import njit
 
 __all__ = [
     "effective_sample_size",
-    "log_responsibility",
     "log_softmax",
     "logsumexp",
     "normalised_exp",
+    "responsibility_weights",
     "weighted_outer_sums",
 ]
 
@@ -32,39 +32,59 @@ def logsumexp(a: np.ndarray, axis: int | None = None, keepdims: bool = False) ->
 
 
 @njit(cache=True)
-def _log_responsibility_kernel(log_joint: np.ndarray, j: int, out: np.ndarray) -> None:
+def _responsibility_weights_kernel(
+    log_joint: np.ndarray, j: int, power: float, scale: np.ndarray, out: np.ndarray
+) -> float:
     n, K = log_joint.shape
-    for i in range(n):
-        top = -np.inf
+    top = -np.inf
+    for i in range(n):  # out[i] = log q(j|i) = log_joint[i, j] − logsumexp_k log_joint[i, k]
+        row_max = -np.inf
         for k in range(K):
-            top = max(top, log_joint[i, k])
-        if top == -np.inf:  # no component has the sample: responsibility 0
-            out[i] = -np.inf
-            continue
-        total = 0.0
-        for k in range(K):
-            total += np.exp(log_joint[i, k] - top)
-        out[i] = log_joint[i, j] - (top + np.log(total))
+            row_max = max(row_max, log_joint[i, k])
+        out[i] = -np.inf
+        if row_max > -np.inf:  # else no component has the sample: responsibility 0
+            total = 0.0
+            for k in range(K):
+                total += np.exp(log_joint[i, k] - row_max)
+            out[i] = log_joint[i, j] - (row_max + np.log(total))
+            if out[i] > top:
+                top = out[i]
+    total = 0.0
+    for i in range(n):  # exp(p (log q − top)) · scale; 0 where q = 0, for every power p
+        v = out[i]
+        out[i] = np.exp(power * (v - top)) * scale[i] if np.isfinite(v) and top > -np.inf else 0.0
+        total += out[i]
+    return total
 
 
-def log_responsibility(log_joint: np.ndarray, j: int) -> np.ndarray:
-    """log_joint[:, j] − logsumexp(log_joint, axis=1) in one compiled pass over the rows (no (n, K)
-    temporaries: the K responsibilities of an update cost 0.2 ms each in numpy, a fifth of that
-    here); −inf for a row of only −inf.
+def responsibility_weights(
+    log_joint: np.ndarray, j: int, power: float, scale: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Weights q(j|i)^p · s_i, q(j|i) = exp(log_joint[i, j] − logsumexp_k log_joint[i, k]) the
+    responsibility, scaled so that the largest q(j|i) counts as 1 (then e^±700 joints are fine),
+    and their sum, in one compiled pass over the rows (no (n, K) temporaries).
 
     Parameters
     ----------
     log_joint : array, shape (n, K)
-        Log joint densities log q(j|x_i) + log q(θ_i|x_i, j), entries −inf allowed.
+        Log joint densities log q(j|x_i) + log q(θ_i|x_i, j), entries −inf allowed (a row of only
+        −inf, or −inf in column j: weight 0, also for p = 0).
     j : int
+    power : float
+        p ≥ 0.
+    scale : array, shape (n,)
+        s_i ≥ 0.
 
     Returns
     -------
-    array, shape (n,)
+    weights : array, shape (n,)
+    total : float
+        Their sum (0 if no sample has weight).
     """
     out = np.empty(log_joint.shape[0])
-    _log_responsibility_kernel(log_joint, int(j), out)
-    return out
+    scale = np.ascontiguousarray(scale, dtype=float)
+    total = _responsibility_weights_kernel(log_joint, int(j), float(power), scale, out)
+    return out, float(total)
 
 
 def log_softmax(a: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from .._math import effective_sample_size, log_responsibility, normalised_exp
+from .._math import effective_sample_size, normalised_exp, responsibility_weights
 from ..policy import GaussianMixturePolicy, linear_features
 from ..policy.features import triu_pairs, weighted_quadratic_gram
 from ..policy.mixture import cholesky_inverse, expected_gaussian_kl, gaussian_log_density
@@ -108,15 +108,7 @@ def subpolicy_weights(
     ess : float
         The ESS of w, the starvation criterion.
     """
-    log_resp = log_responsibility(log_joint, j)
-    top = log_resp.max()
-    if not np.isfinite(top):
-        return np.zeros_like(focus), 0.0
-    # out-of-group samples have log_resp = −inf: weight 0 for every power p, also p = 0
-    scaled = np.full_like(log_resp, -np.inf)
-    np.multiply(power, log_resp - top, out=scaled, where=np.isfinite(log_resp))
-    w = np.exp(scaled) * importance * focus
-    s = w.sum()
+    w, s = responsibility_weights(log_joint, j, power, importance * focus)
     if not s > 0:
         return np.zeros_like(focus), 0.0
     w /= s
@@ -282,9 +274,12 @@ class SubpolicyProblem:
         C: np.ndarray,
         xi: float,
         beta: float,
+        chol_inv: np.ndarray | None = None,
     ) -> SubpolicyProblem:
+        """The problem of the old component N(Aψ, LLᵀ) (``chol`` L, and L⁻¹ if the caller has it)
+        under ``model``, with E_j[ψψᵀ] = ``C`` and the bounds ξ and β."""
         d = A.shape[0]
-        chol_inv = np.linalg.inv(chol)
+        chol_inv = cholesky_inverse(chol) if chol_inv is None else chol_inv
         Qtt = model.Q[:d, :d]
         Lq = np.concatenate([2.0 * model.Q[:d, d:], model.linear[:d, None]], axis=1)
         return cls(
@@ -612,7 +607,9 @@ def update_subpolicies(
             continue
         model = fit_quadratic_model(z, r, w, ridge, reference)
         C = (psi * q_context[:, j, None]).T @ psi
-        problem = SubpolicyProblem.build(A[j], chol[j], model, C, xi, entropy_old[j] - h)
+        problem = SubpolicyProblem.build(
+            A[j], chol[j], model, C, xi, entropy_old[j] - h, chol_inv[j]
+        )
         solution = _solve_factored(problem, warm_start[j], tol)
         if solution is None:
             info["failed"][j] = True

@@ -76,49 +76,56 @@ _SUMS = {"reassoc", "contract"}
 no assumptions about NaN or inf, so that non-finite inputs stay non-finite."""
 
 
+_BLOCK = 64
+"""Samples per block of the moment sums: a block's rows (152 × 64 doubles for d = 16) stay in the
+core's cache while every row pair runs over them."""
+
+
 @njit(cache=True, fastmath=_SUMS)
-def _products(zT: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The pair products p_k = z_a z_b (k = (a, b) in row-major order) and the rows
-    [w z_a for a < d; w p_k for every k], samples along the rows."""
-    d, n = zT.shape
-    pT = np.empty((d * (d + 1) // 2, n))
-    rows = np.empty((d + pT.shape[0], n))
-    k = 0
+def _block_rows(zT: np.ndarray, root_w: np.ndarray, lo: int, rows: np.ndarray) -> int:
+    """rows[:, :m] = [√w z_a for a < d; √w p_k for every pair k] of samples lo..lo+m−1, p_k = z_a z_b
+    (k = (a, b) in row-major order); returns m."""
+    d = zT.shape[0]
+    m = min(rows.shape[1], zT.shape[1] - lo)
+    k = d
     for a in range(d):
-        za = zT[a]
-        for i in range(n):
-            rows[a, i] = w[i] * za[i]
+        za = zT[a, lo : lo + m]
+        for i in range(m):
+            rows[a, i] = root_w[lo + i] * za[i]
         for b in range(a, d):
-            zb, pk, uk = zT[b], pT[k], rows[d + k]
-            for i in range(n):
-                v = za[i] * zb[i]
-                pk[i] = v
-                uk[i] = w[i] * v
+            zb = zT[b, lo : lo + m]
+            for i in range(m):
+                rows[k, i] = rows[a, i] * zb[i]
             k += 1
-    return pT, rows
+    return m
 
 
 @njit(cache=True, inline="always")
-def _put(out: np.ndarray, at: tuple[int, int, int, int], t: int, va: float, vb: float) -> None:
+def _add(out: np.ndarray, at: tuple[int, int, int, int], t: int, va: float, vb: float) -> None:
     s0, s1, start0, start1 = at
-    out[s0 + t - start0] = va
+    out[s0 + t - start0] += va
     if t >= start1:
-        out[s1 + t - start1] = vb
+        out[s1 + t - start1] += vb
 
 
 @njit(cache=True, fastmath=_SUMS)
 def _row_pair(
-    u0: np.ndarray, u1: np.ndarray, pT: np.ndarray, at: tuple[int, int, int, int], out: np.ndarray
+    u0: np.ndarray,
+    u1: np.ndarray,
+    p: np.ndarray,
+    m: int,
+    at: tuple[int, int, int, int],
+    out: np.ndarray,
 ) -> None:
-    """With ``at`` = (s0, s1, start0, start1), start1 ≥ start0: out[s0 + t − start0] = u0 · p_t for
-    t ≥ start0 and out[s1 + t − start1] = u1 · p_t for t ≥ start1, both rows against four columns
-    at a time (eight sums in registers)."""
-    P, n = pT.shape
+    """With ``at`` = (s0, s1, start0, start1), start1 ≥ start0, over the first m columns:
+    out[s0 + t − start0] += u0 · p_t for t ≥ start0 and out[s1 + t − start1] += u1 · p_t for
+    t ≥ start1, both rows against four p_t at a time (eight sums in registers)."""
+    P = p.shape[0]
     t = at[2]
     while t + 4 <= P:
-        p0, p1, p2, p3 = pT[t], pT[t + 1], pT[t + 2], pT[t + 3]
+        p0, p1, p2, p3 = p[t], p[t + 1], p[t + 2], p[t + 3]
         a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = 0.0
-        for i in range(n):
+        for i in range(m):
             x, y = u0[i], u1[i]
             a0 += x * p0[i]
             a1 += x * p1[i]
@@ -128,35 +135,48 @@ def _row_pair(
             b1 += y * p1[i]
             b2 += y * p2[i]
             b3 += y * p3[i]
-        _put(out, at, t, a0, b0)
-        _put(out, at, t + 1, a1, b1)
-        _put(out, at, t + 2, a2, b2)
-        _put(out, at, t + 3, a3, b3)
+        _add(out, at, t, a0, b0)
+        _add(out, at, t + 1, a1, b1)
+        _add(out, at, t + 2, a2, b2)
+        _add(out, at, t + 3, a3, b3)
         t += 4
     for last in range(t, P):
         a0 = b0 = 0.0
-        for i in range(n):
-            a0 += u0[i] * pT[last, i]
-            b0 += u1[i] * pT[last, i]
-        _put(out, at, last, a0, b0)
+        for i in range(m):
+            a0 += u0[i] * p[last, i]
+            b0 += u1[i] * p[last, i]
+        _add(out, at, last, a0, b0)
 
 
 @njit(cache=True, fastmath=_SUMS)
 def _moments_kernel(
     zT: np.ndarray, w: np.ndarray, y: np.ndarray, plan: np.ndarray, out: np.ndarray, rhs: np.ndarray
 ) -> None:
-    pT, rows = _products(zT, w)
-    out[0], rhs[0] = np.sum(w), np.sum(w * y)
-    for r in range(rows.shape[0]):  # degrees 1 and 2: the rows w z_a and w p_k summed
-        out[1 + r], rhs[1 + r] = np.sum(rows[r]), np.sum(rows[r] * y)
-    for q in range(plan.shape[0]):  # degrees 3 and 4: w z_a p_t and w p_k p_t
-        r0, r1, s0, s1, start0, start1 = plan[q]
-        _row_pair(rows[r0], rows[r1], pT, (s0, s1, start0, start1), out)
+    d, n = zT.shape
+    root_w = np.sqrt(w)
+    rows = np.empty((d + d * (d + 1) // 2, _BLOCK))
+    out[:] = 0.0
+    rhs[:] = 0.0
+    for lo in range(0, n, _BLOCK):
+        m = _block_rows(zT, root_w, lo, rows)
+        sw, swy = root_w[lo : lo + m], root_w[lo : lo + m] * y[lo : lo + m]
+        out[0] += np.sum(sw * sw)
+        rhs[0] += np.sum(sw * swy)
+        for r in range(rows.shape[0]):  # degrees 1 and 2: Σ √w (√w z_a), Σ √w (√w p_k)
+            a = b = 0.0
+            for i in range(m):
+                a += sw[i] * rows[r, i]
+                b += swy[i] * rows[r, i]
+            out[1 + r] += a
+            rhs[1 + r] += b
+        for q in range(plan.shape[0]):  # degrees 3 and 4: (√w z_a)(√w p_t), (√w p_k)(√w p_t)
+            r0, r1, s0, s1, start0, start1 = plan[q]
+            _row_pair(rows[r0], rows[r1], rows[d:], m, (s0, s1, start0, start1), out)
 
 
 @functools.lru_cache(maxsize=16)
 def _moment_plan(d: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """For d variables: the row pairs of :func:`_moments_kernel` (rows [w z; w p] of ``_products``,
+    """For d variables: the row pairs of :func:`_moments_kernel` (rows [√w z; √w p] of ``_block_rows``,
     each against the pairs p_t from its start on), the index (F, F) of each Gram entry in the moment
     vector, and the vector's length C(d + 4, 4).
 
@@ -180,9 +200,12 @@ def _moment_plan(d: int) -> tuple[np.ndarray, np.ndarray, int]:
     plan, r = [], 0
     starts = [start for _, start in rows]
     while r < len(rows):  # pair a row with the next if that one starts no earlier
-        r1 = r + 1 if r + 1 < len(rows) and starts[r + 1] >= starts[r] else r
-        plan.append((r, r1, segments[r], segments[r1], starts[r], starts[r1]))
-        r = r1 + 1
+        if r + 1 < len(rows) and starts[r + 1] >= starts[r]:
+            plan.append((r, r + 1, segments[r], segments[r + 1], starts[r], starts[r + 1]))
+            r += 2
+        else:  # a row alone: its second row is itself, from past the last pair (nothing added)
+            plan.append((r, r, segments[r], segments[r], starts[r], len(pairs)))
+            r += 1
     features = [(), *((a,) for a in range(d)), *pairs]
     gram_index = np.array(
         [[index[tuple(sorted(f + g))] for g in features] for f in features], dtype=np.intp
