@@ -20,6 +20,26 @@ def test_logsumexp_matches_scipy(axis, keepdims):
     np.testing.assert_allclose(logsumexp(a, axis=axis, keepdims=keepdims), ref, rtol=1e-14)
 
 
+@pytest.mark.parametrize("order", ["C", "F"])
+@pytest.mark.parametrize("axis", [-1, 2])
+def test_logsumexp_over_the_last_axis_matches_scipy(order, axis):
+    a = np.random.default_rng(3).standard_normal((50, 20, 8)) * 300
+    a[0, 0, :] = -np.inf
+    a[1, 2, 3] = -np.inf
+    a[2, 0, 5] = np.inf
+    a[3, 1, :] = np.nan
+    a[4, 4, 2] = np.nan
+    a = np.asarray(a, order=order)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ref = special.logsumexp(a, axis=axis, keepdims=True)
+    for keepdims in (False, True):
+        got = logsumexp(a, axis=axis, keepdims=keepdims)
+        np.testing.assert_allclose(got, ref if keepdims else ref[..., 0], rtol=1e-14)
+    got = logsumexp(a, axis=axis)
+    assert got[0, 0] == -np.inf and got[2, 0] == np.inf
+    assert np.isnan(got[3, 1]) and np.isnan(got[4, 4]) and np.isfinite(got[1, 2])
+
+
 def test_log_softmax_matches_scipy():
     a = np.random.default_rng(1).standard_normal((5, 3)) * 1e3
     np.testing.assert_allclose(log_softmax(a, axis=1), special.log_softmax(a, axis=1), atol=1e-12)

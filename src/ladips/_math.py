@@ -21,7 +21,15 @@ longer arrays are summed in chunks, and then by einsum itself)."""
 
 
 def logsumexp(a: np.ndarray, axis: int | None = None, keepdims: bool = False) -> np.ndarray:
-    """log Σ exp(a) along ``axis`` (all entries if None), stable for large and −inf entries (a row of all −inf gives −inf)."""
+    """log Σ exp(a) along ``axis`` (all entries if None), stable for large and −inf entries (a row
+    of all −inf gives −inf, +inf gives +inf, NaN gives NaN). Along the last axis of a float array
+    (the (n, K) rows of an update) by a compiled pass over the rows: numpy's reductions over a short
+    last axis cost ten times the arithmetic."""
+    a = np.asarray(a)
+    if axis is not None and a.ndim and axis in (-1, a.ndim - 1) and a.dtype == np.float64:
+        out = np.empty(a.shape[:-1])
+        _logsumexp_rows(np.ascontiguousarray(a).reshape(-1, a.shape[-1]), out.reshape(-1))
+        return out[..., None] if keepdims else out
     m = np.max(a, axis=axis, keepdims=True)
     m = np.where(np.isfinite(m), m, 0.0)
     with np.errstate(divide="ignore"):  # a slice of only −inf gives −inf
@@ -29,6 +37,24 @@ def logsumexp(a: np.ndarray, axis: int | None = None, keepdims: bool = False) ->
     if keepdims:
         return out
     return np.squeeze(out) if axis is None else np.squeeze(out, axis=axis)
+
+
+@njit(cache=True)
+def _logsumexp_rows(a: np.ndarray, out: np.ndarray) -> None:
+    rows, K = a.shape
+    for i in range(rows):
+        top, nan = -np.inf, False
+        for k in range(K):
+            v = a[i, k]
+            nan |= np.isnan(v)
+            top = max(top, v)
+        if nan or not np.isfinite(top):  # NaN; or only −inf, or a +inf
+            out[i] = np.nan if nan else top
+            continue
+        total = 0.0
+        for k in range(K):
+            total += np.exp(a[i, k] - top)
+        out[i] = np.log(total) + top
 
 
 @njit(cache=True)
