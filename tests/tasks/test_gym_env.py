@@ -16,14 +16,16 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from ladips.tasks.gym_env import (  # noqa: E402
     ENV_ID,
     OBSTACLE_ENV_ID,
+    TABLE_TENNIS_ARRIVAL_ENV_ID,
     TABLE_TENNIS_ENV_ID,
     PlanarObstacleEnv,
     PlanarReachingEnv,
+    TableTennisArrivalEnv,
     TableTennisEnv,
 )
 from ladips.tasks.obstacle import PlanarObstacle  # noqa: E402
 from ladips.tasks.reaching import PlanarReaching  # noqa: E402
-from ladips.tasks.table_tennis import TableTennis  # noqa: E402
+from ladips.tasks.table_tennis import ArrivalTableTennis, TableTennis  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -171,6 +173,25 @@ def test_table_tennis_bad_use(table_tennis: TableTennis) -> None:
         TableTennisEnv(table_tennis, action_margin=-1.0)
     with pytest.raises(ValueError, match="task must be"):
         TableTennisEnv(PlanarReaching())
+
+
+def test_table_tennis_arrival_env_plays_the_arrival_task() -> None:
+    task = ArrivalTableTennis()
+    _check(gymnasium.make(TABLE_TENNIS_ARRIVAL_ENV_ID, task=task).unwrapped)
+    env = TableTennisArrivalEnv(task, stroke="backhand")
+    np.testing.assert_array_equal(env.observation_space.low, [-1.0])
+    np.testing.assert_array_equal(env.observation_space.high, [1.0])
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (1,) and env.observation_space.contains(obs)
+    obs, _ = env.reset(options={"context": [0.5]})
+    goal = task.strokes[1].goal.copy()
+    _, reward, terminated, _, info = env.step(goal)
+    assert terminated and info["stroke"] == "backhand"
+    assert reward == task.evaluate(np.array([[0.5]]), goal[None], [1])[0]
+    with pytest.raises(ValueError, match="range"):
+        env.reset(options={"context": [1.5]})
+    with pytest.raises(ValueError, match="task must be a ArrivalTableTennis"):
+        TableTennisArrivalEnv(TableTennis())
 
 
 def test_obstacle_check_env_passes() -> None:

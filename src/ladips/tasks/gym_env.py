@@ -10,13 +10,15 @@ environment wraps a task object: rewards and details come from its ``evaluate``.
   (3,), action = the 9 DMP goals of the stroke. The stroke (``"forehand"`` or ``"backhand"``) is an
   argument of the environment and can be changed per episode with
   ``reset(options={"stroke": "backhand"})``; ``info["stroke"]`` says which one was played.
+- ``"ladips/TableTennisArrival-v0"`` (:class:`TableTennisArrivalEnv`): the same with the ball's
+  arrival offset u ∈ [−1, 1] as the observation (:class:`~ladips.tasks.table_tennis.ArrivalTableTennis`).
 - ``"ladips/PlanarObstacle-v0"`` (:class:`PlanarObstacleEnv`): observation = the target (x, y) in
   the task's box, action = the 10 relative joint angles of SVSL's obstacle reacher.
 
 ``reset(options={"context": x})`` sets the context instead of drawing it; it must have the task's
 context shape, be finite and lie in the observation space (the task's context range).
 
-Importing this module registers the three ids::
+Importing this module registers the four ids::
 
     import gymnasium
     import ladips.tasks.gym_env  # noqa: F401  (registers the environments)
@@ -37,21 +39,24 @@ from gymnasium import spaces
 
 from .obstacle import PlanarObstacle
 from .reaching import PlanarReaching
-from .table_tennis import TableTennis
+from .table_tennis import ArrivalTableTennis, TableTennis
 from .table_tennis.strokes import STROKE_NAMES
 
 __all__ = [
     "ENV_ID",
     "OBSTACLE_ENV_ID",
+    "TABLE_TENNIS_ARRIVAL_ENV_ID",
     "TABLE_TENNIS_ENV_ID",
     "EpisodicTaskEnv",
     "PlanarObstacleEnv",
     "PlanarReachingEnv",
+    "TableTennisArrivalEnv",
     "TableTennisEnv",
 ]
 
 ENV_ID = "ladips/PlanarReaching-v0"
 TABLE_TENNIS_ENV_ID = "ladips/TableTennis-v0"
+TABLE_TENNIS_ARRIVAL_ENV_ID = "ladips/TableTennisArrival-v0"
 OBSTACLE_ENV_ID = "ladips/PlanarObstacle-v0"
 
 
@@ -388,6 +393,15 @@ class TableTennisEnv(EpisodicTaskEnv):
         return float(rewards[0]), info
 
 
+class TableTennisArrivalEnv(TableTennisEnv):
+    """:class:`TableTennisEnv` on :class:`~ladips.tasks.table_tennis.ArrivalTableTennis`: the
+    observation is the ball's arrival offset u ∈ [−1, 1] (1,) instead of its initial velocity; the
+    arguments, actions, ``info`` and frames are :class:`TableTennisEnv`'s (``task_kwargs`` go to
+    :class:`~ladips.tasks.table_tennis.ArrivalTableTennis`)."""
+
+    task_class = ArrivalTableTennis
+
+
 class PlanarObstacleEnv(EpisodicTaskEnv):
     """One episode = one reach of SVSL's obstacle reacher: ``reset`` draws a target in the box,
     ``step(θ)`` sets the arm's joint angles.
@@ -440,12 +454,16 @@ class PlanarObstacleEnv(EpisodicTaskEnv):
 
 
 def register() -> None:
-    """Register ``"ladips/PlanarReaching-v0"``, ``"ladips/TableTennis-v0"`` and
-    ``"ladips/PlanarObstacle-v0"`` (idempotent)."""
+    """Register ``"ladips/PlanarReaching-v0"``, ``"ladips/TableTennis-v0"``,
+    ``"ladips/TableTennisArrival-v0"`` and ``"ladips/PlanarObstacle-v0"`` (idempotent)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point=f"{__name__}:PlanarReachingEnv")
     if TABLE_TENNIS_ENV_ID not in gymnasium.registry:
         gymnasium.register(id=TABLE_TENNIS_ENV_ID, entry_point=f"{__name__}:TableTennisEnv")
+    if TABLE_TENNIS_ARRIVAL_ENV_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=TABLE_TENNIS_ARRIVAL_ENV_ID, entry_point=f"{__name__}:TableTennisArrivalEnv"
+        )
     if OBSTACLE_ENV_ID not in gymnasium.registry:
         gymnasium.register(id=OBSTACLE_ENV_ID, entry_point=f"{__name__}:PlanarObstacleEnv")
 
