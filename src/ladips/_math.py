@@ -39,44 +39,40 @@ def logsumexp(a: np.ndarray, axis: int | None = None, keepdims: bool = False) ->
     return np.squeeze(out) if axis is None else np.squeeze(out, axis=axis)
 
 
+@njit(cache=True, inline="always")
+def _row_logsumexp(row: np.ndarray) -> float:
+    """log Σ_k exp(row[k]): NaN if the row holds a NaN, its maximum if that is ±inf (only −inf, or
+    a +inf), else max + log Σ exp(row − max)."""
+    top, nan = -np.inf, False
+    for v in row:
+        nan |= np.isnan(v)
+        top = max(top, v)
+    if nan or not np.isfinite(top):
+        return np.nan if nan else top
+    total = 0.0
+    for v in row:
+        total += np.exp(v - top)
+    return np.log(total) + top
+
+
 @njit(cache=True)
 def _logsumexp_rows(a: np.ndarray, out: np.ndarray) -> None:
-    rows, K = a.shape
-    for i in range(rows):
-        top, nan = -np.inf, False
-        for k in range(K):
-            v = a[i, k]
-            nan |= np.isnan(v)
-            top = max(top, v)
-        if nan or not np.isfinite(top):  # NaN; or only −inf, or a +inf
-            out[i] = np.nan if nan else top
-            continue
-        total = 0.0
-        for k in range(K):
-            total += np.exp(a[i, k] - top)
-        out[i] = np.log(total) + top
+    for i in range(a.shape[0]):
+        out[i] = _row_logsumexp(a[i])
 
 
 @njit(cache=True)
 def _responsibility_weights_kernel(
     log_joint: np.ndarray, j: int, power: float, scale: np.ndarray, out: np.ndarray
 ) -> float:
-    n, K = log_joint.shape
     top = -np.inf
-    for i in range(n):  # out[i] = log q(j|i) = log_joint[i, j] − logsumexp_k log_joint[i, k]
-        row_max = -np.inf
-        for k in range(K):
-            row_max = max(row_max, log_joint[i, k])
-        out[i] = -np.inf
-        if row_max > -np.inf:  # else no component has the sample: responsibility 0
-            total = 0.0
-            for k in range(K):
-                total += np.exp(log_joint[i, k] - row_max)
-            out[i] = log_joint[i, j] - (row_max + np.log(total))
-            if out[i] > top:
-                top = out[i]
+    for i in range(log_joint.shape[0]):  # out[i] = log q(j|i) = log_joint[i, j] − logsumexp_k
+        log_z = _row_logsumexp(log_joint[i])
+        # no component has the sample (log Z = −inf; or a NaN): responsibility 0
+        out[i] = log_joint[i, j] - log_z if np.isfinite(log_z) else -np.inf
+        top = max(top, out[i])
     total = 0.0
-    for i in range(n):  # exp(p (log q − top)) · scale; 0 where q = 0, for every power p
+    for i in range(log_joint.shape[0]):  # exp(p (log q − top)) · scale; 0 where q = 0, any p
         v = out[i]
         out[i] = np.exp(power * (v - top)) * scale[i] if np.isfinite(v) and top > -np.inf else 0.0
         total += out[i]

@@ -209,6 +209,14 @@ def _identity(d: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def _omega_star(logdet_f: float, eta: float, beta: float, d: int, floor: float) -> float:
+    """ω*(η) of :meth:`SubpolicyProblem.omega_star`: τ = exp((2β − log|F| − d(log 2π + 1))/d),
+    ω = max(τ − η, 0, floor)."""
+    tau = np.exp((2.0 * beta - logdet_f - d * (_LOG_2PI + 1.0)) / d)
+    return max(tau - eta, 0.0, floor)
+
+
+@njit(cache=True)
 def _reduced_slope(
     mu: np.ndarray,
     c: np.ndarray,
@@ -232,8 +240,7 @@ def _reduced_slope(
         f2_c += f * f * c[k]
         f3_c += f * f * f * c[k]
     logdet_f = logdet_cov - sum_log
-    tau = np.exp((2.0 * beta - logdet_f - d * (_LOG_2PI + 1.0)) / d)
-    omega = max(tau - eta, 0.0, floor)  # SubpolicyProblem.omega_star
+    omega = _omega_star(logdet_f, eta, beta, d, floor)
     tau = eta + omega
     kl = 0.5 * (tau * tr_pf + f2_c - d - d * np.log(tau) - logdet_f + logdet_cov)
     h_ww = d / (2.0 * tau)
@@ -341,9 +348,9 @@ class SubpolicyProblem:
     def omega_star(self, logdet_F: float, eta: float) -> float:
         """The ω that minimises the dual for this η: H(π_j) = ½ log|2πe (η+ω) F| = β in closed form,
         τ = exp((2β − log|F| − d(log 2π + 1))/d), ω = max(τ − η, 0, :attr:`omega_floor`)."""
-        d = self.A.shape[0]
-        tau = math.exp((2.0 * self.beta - logdet_F - d * (_LOG_2PI + 1.0)) / d)
-        return max(tau - eta, 0.0, self.omega_floor)
+        return _omega_star(
+            float(logdet_F), float(eta), float(self.beta), self.A.shape[0], self.omega_floor
+        )
 
     def reduced_slope(self, eta: float) -> tuple[float, float, float]:
         """The reduced dual g̃(η) = min_ω g(η, ω): its slope ξ − KL at (η, ω*(η)), its curvature, and

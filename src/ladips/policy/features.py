@@ -184,7 +184,7 @@ def _moment_plan(d: int) -> tuple[np.ndarray, np.ndarray, int]:
     z_a z_c z_e (a ≤ c ≤ e) as z_a · p_t, t = (c, e), and z_a z_b z_c z_e (a ≤ b ≤ c ≤ e) as
     p_k · p_t, k = (a, b), t = (c, e), each in the order of its first factor.
     """
-    pairs = [(a, b) for a in range(d) for b in range(a, d)]
+    pairs = list(zip(*(index.tolist() for index in triu_pairs(d)), strict=True))  # φ's order
     first = {(a, b): k for k, (a, b) in enumerate(pairs)}
     index: dict[tuple[int, ...], int] = {(): 0} | {(a,): 1 + a for a in range(d)}
     index |= {pair: 1 + d + k for k, pair in enumerate(pairs)}
