@@ -15,7 +15,8 @@ spread like an early iteration of the reaching task. Each setting prints the med
 update and their ratio to a reference timed right after each update in the same process: K plain
 ``lstsq`` fits of the reward model's size (:func:`reference_time`) — on a shared, loaded machine the
 ratio and the shortest time are the figures to compare. The step shares are measured by timing the
-learner's own functions (weights, reward model, both duals, gating reward models) inside the update, with
+learner's own functions (weights, reward model, both duals, gating reward models, the old and the new
+sub-policies' densities, the sub-policy bounds checks) inside the update, with
 a profiler-free wrapper, so they add up to slightly less than the whole.
 
 Then two steps alone against straightforward references run in the same process, with the ratios:
@@ -50,6 +51,8 @@ STEPS = {  # label -> the (module, function) pairs the update calls
         (gating, "minimise_dual"),
     ),
     "gating models": ((gating, "fit_gating_models"),),
+    "densities": ((subpolicy, "_log_joint"), (subpolicy, "gaussian_log_density")),
+    "bounds checks": ((subpolicy, "_checked"),),
 }
 
 
