@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from scipy import special
 
-from ladips._math import log_softmax, logsumexp, responsibility_weights
+from ladips._math import (
+    log_softmax,
+    logsumexp,
+    normalised_exp,
+    responsibility_weights,
+    symmetric_eigh,
+)
 
 
 @pytest.mark.parametrize("axis", [None, 0, 1])
@@ -55,7 +61,7 @@ def test_responsibility_weights_match_scipy(order, power):
     a = np.asarray(a, order=order)
     scale = rng.random(300)
     for j in range(7):
-        got, total = responsibility_weights(a, j, power, scale)
+        got, total, ess = responsibility_weights(a, j, power, scale)
         with np.errstate(divide="ignore", invalid="ignore"):
             log_resp = a[:, j] - special.logsumexp(a, axis=1)
         log_resp[2] = -np.inf
@@ -64,5 +70,44 @@ def test_responsibility_weights_match_scipy(order, power):
         ref[finite] = np.exp(power * (log_resp[finite] - log_resp[finite].max())) * scale[finite]
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-300)
         assert np.array_equal(got == 0, ref == 0) and total == pytest.approx(ref.sum(), rel=1e-13)
-    none, total = responsibility_weights(np.full((4, 2), -np.inf), 0, 1.0, np.ones(4))
-    assert total == 0.0 and not none.any()
+        assert ess == pytest.approx(ref.sum() ** 2 / np.sum(ref**2), rel=1e-12)
+    none, total, ess = responsibility_weights(np.full((4, 2), -np.inf), 0, 1.0, np.ones(4))
+    assert total == 0.0 and ess == 0.0 and not none.any()
+
+
+def _normalised_exp_numpy(logw):
+    """normalised_exp along axis 0 the plain numpy way (the reference of the compiled columns)."""
+    top = np.max(logw, axis=0, keepdims=True)
+    w = np.exp(logw - np.where(np.isfinite(top), top, 0.0))
+    total = np.sum(w, axis=0, keepdims=True)
+    return np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / logw.shape[0])
+
+
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_normalised_exp_columns_equal_numpy(order):
+    a = np.random.default_rng(4).standard_normal((300, 8)) * 300
+    a[:, 1] = -np.inf  # no weight anywhere: uniform
+    a[:, 2] = -800.0  # all underflowing: still normalised
+    a[5, 3] = np.nan  # a NaN: uniform, as numpy's max gives it
+    a[7, 4] = np.inf  # +inf: NaN at it, as numpy gives it
+    a[:3, 5] = -np.inf
+    a = np.asarray(a, order=order)
+    with np.errstate(invalid="ignore", over="ignore"):
+        ref = _normalised_exp_numpy(a)
+    got = normalised_exp(a)
+    np.testing.assert_allclose(got, ref, rtol=1e-13, atol=0)
+    assert np.array_equal(np.isnan(got), np.isnan(ref))
+    finite = np.isfinite(got).all(axis=0)
+    np.testing.assert_allclose(got[:, finite].sum(axis=0), 1.0, rtol=1e-13)
+    np.testing.assert_allclose(normalised_exp(a[:, [0]].T, axis=1), ref[:, [0]].T, rtol=1e-13)
+
+
+def test_symmetric_eigh_gives_numpys_numbers():
+    rng = np.random.default_rng(5)
+    for d in (1, 3, 15, 16):
+        b = rng.standard_normal((d, d))
+        a = b + b.T
+        w, v = symmetric_eigh(a)
+        w_ref, v_ref = np.linalg.eigh(a)
+        np.testing.assert_array_equal(w, w_ref)
+        np.testing.assert_array_equal(v, v_ref)

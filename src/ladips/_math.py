@@ -1,10 +1,12 @@
-"""Small numerical kernels used on hot paths (plain numpy; scipy's versions carry array-API overhead
-that costs more than the arithmetic for the (500, 10) arrays of an update)."""
+"""Small numerical kernels used on hot paths (plain numpy, numba-compiled passes and direct LAPACK
+calls: scipy's and numpy's wrappers carry overhead that costs more than the arithmetic for the
+(500, 10) arrays and 15 × 15 matrices of an update)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from scipy.linalg.lapack import dsyevd
 
 __all__ = [
     "effective_sample_size",
@@ -12,12 +14,28 @@ __all__ = [
     "logsumexp",
     "normalised_exp",
     "responsibility_weights",
+    "symmetric_eigh",
     "weighted_outer_sums",
 ]
+
+FASTMATH_SUMS = {"reassoc", "contract"}
+"""numba fastmath flags of the compiled sums over samples (the reward model's moments, the
+sub-policies' densities): reordered and fused sums, vectorised over the samples, and no assumptions
+about NaN or inf, so that non-finite inputs stay non-finite."""
 
 EINSUM_CHUNK = 8192
 """Rows up to which :func:`weighted_outer_sums` equals einsum bit for bit (einsum's buffer size:
 longer arrays are summed in chunks, and then by einsum itself)."""
+
+
+def symmetric_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and eigenvectors of a symmetric matrix (d, d) from its lower
+    triangle: LAPACK's ``syevd``, as ``numpy.linalg.eigh`` calls it (the same numbers), without
+    numpy's wrapper (a third of the time of a 15 × 15 problem)."""
+    w, v, info = dsyevd(a, compute_v=1, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eigenvalues did not converge (syevd info {info})")
+    return w, v
 
 
 def logsumexp(a: np.ndarray, axis: int | None = None, keepdims: bool = False) -> np.ndarray:
@@ -64,24 +82,25 @@ def _logsumexp_rows(a: np.ndarray, out: np.ndarray) -> None:
 @njit(cache=True)
 def _responsibility_weights_kernel(
     log_joint: np.ndarray, j: int, power: float, scale: np.ndarray, out: np.ndarray
-) -> float:
+) -> tuple[float, float]:
     top = -np.inf
     for i in range(log_joint.shape[0]):  # out[i] = log q(j|i) = log_joint[i, j] − logsumexp_k
         log_z = _row_logsumexp(log_joint[i])
         # no component has the sample (log Z = −inf; or a NaN): responsibility 0
         out[i] = log_joint[i, j] - log_z if np.isfinite(log_z) else -np.inf
         top = max(top, out[i])
-    total = 0.0
+    total = total_sq = 0.0
     for i in range(log_joint.shape[0]):  # exp(p (log q − top)) · scale; 0 where q = 0, any p
         v = out[i]
         out[i] = np.exp(power * (v - top)) * scale[i] if np.isfinite(v) and top > -np.inf else 0.0
         total += out[i]
-    return total
+        total_sq += out[i] * out[i]
+    return total, total_sq
 
 
 def responsibility_weights(
     log_joint: np.ndarray, j: int, power: float, scale: np.ndarray
-) -> tuple[np.ndarray, float]:
+) -> tuple[np.ndarray, float, float]:
     """Weights q(j|i)^p · s_i, q(j|i) = exp(log_joint[i, j] − logsumexp_k log_joint[i, k]) the
     responsibility, scaled so that the largest q(j|i) counts as 1 (then e^±700 joints are fine),
     and their sum, in one compiled pass over the rows (no (n, K) temporaries).
@@ -102,11 +121,13 @@ def responsibility_weights(
     weights : array, shape (n,)
     total : float
         Their sum (0 if no sample has weight).
+    ess : float
+        Their effective sample size (Σw)²/Σw² (0 if no sample has weight).
     """
     out = np.empty(log_joint.shape[0])
     scale = np.ascontiguousarray(scale, dtype=float)
-    total = _responsibility_weights_kernel(log_joint, int(j), float(power), scale, out)
-    return out, float(total)
+    total, total_sq = _responsibility_weights_kernel(log_joint, int(j), float(power), scale, out)
+    return out, float(total), float(total * total / total_sq) if total_sq > 0 else 0.0
 
 
 def log_softmax(a: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -133,11 +154,42 @@ def effective_sample_size(weights: np.ndarray, axis: int | None = 0) -> np.ndarr
 
 def normalised_exp(logw: np.ndarray, axis: int = 0) -> np.ndarray:
     """exp(logw) normalised to sum to one along ``axis``, in log space (weights of e^±700 are fine);
-    a slice of only −inf becomes uniform."""
+    a slice of only −inf (or with a NaN) becomes uniform. The columns of a 2-D float array by a
+    compiled pass over its rows."""
+    if axis == 0 and logw.ndim == 2 and logw.dtype == np.float64:
+        out = np.empty(logw.shape)
+        _normalised_exp_columns(logw, out)
+        return out
     top = np.max(logw, axis=axis, keepdims=True)
     w = np.exp(logw - np.where(np.isfinite(top), top, 0.0))
     total = np.sum(w, axis=axis, keepdims=True)
     return np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / logw.shape[axis])
+
+
+@njit(cache=True)
+def _normalised_exp_columns(logw: np.ndarray, out: np.ndarray) -> None:
+    """:func:`normalised_exp` along axis 0 of ``logw`` (n, K): per column, exp(logw − max) over its
+    sum, 1/n where the sum is not positive (a column of −inf, a NaN)."""
+    n, K = logw.shape
+    top = np.full(K, -np.inf)
+    nan = np.zeros(K, dtype=np.bool_)
+    for i in range(n):
+        for k in range(K):
+            nan[k] |= np.isnan(logw[i, k])
+            top[k] = max(top[k], logw[i, k])
+    for k in range(K):
+        if nan[k] or not np.isfinite(top[k]):
+            top[k] = np.nan if nan[k] else 0.0
+    total = np.zeros(K)
+    for i in range(n):
+        for k in range(K):
+            out[i, k] = np.exp(logw[i, k] - top[k])
+            total[k] += out[i, k]
+    for k in range(K):
+        good = total[k] > 0
+        scale = 1.0 / total[k] if good else 0.0
+        for i in range(n):
+            out[i, k] = out[i, k] * scale if good else 1.0 / n
 
 
 @njit(cache=True)

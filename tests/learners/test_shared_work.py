@@ -200,3 +200,55 @@ def test_in_place_factorisation_of_a_fortran_gram_matrix_gives_the_same_numbers(
     np.testing.assert_array_equal(
         ridge_solve(singular, rhs, 0.0), np.linalg.lstsq(full, rhs, rcond=None)[0]
     )
+
+
+def test_leading_block_of_the_ridge_factor_factorises_the_leading_block():
+    from scipy.linalg.lapack import dpotrs
+
+    from ladips.learners._regression import ridge_cholesky, ridge_solve
+    from ladips.policy.features import weighted_quadratic_gram
+
+    rng = np.random.default_rng(10)
+    z, w = rng.standard_normal((400, 6)), rng.random(400)
+    gram, rhs = weighted_quadratic_gram(z, w / w.sum(), rng.standard_normal(400))
+    chol = ridge_cholesky(gram, 1e-6)
+    assert chol is not None
+    lead = slice(0, 7)
+    small = ridge_solve(np.array(gram[lead, lead]), rhs[lead], 1e-6)
+    np.testing.assert_allclose(dpotrs(chol[lead, lead], rhs[lead], lower=1)[0], small, rtol=1e-12)
+    assert ridge_cholesky(-gram, 1e-6) is None  # not positive definite
+
+
+def test_reward_model_equals_a_straightforward_fit_with_an_indefinite_quadratic():
+    """Against the textbook steps: the standardised monomials, weighted ridge by lstsq, the positive
+    eigenvalues clipped, the linear part refitted on the residuals sample by sample (the fit takes
+    that refit's right-hand side from the Gram matrix's moments and reuses its factor)."""
+    rng = np.random.default_rng(11)
+    dz, n, ridge = 4, 300, 1e-6
+    z = 2.0 * rng.standard_normal((n, dz)) + 1.0
+    B = rng.standard_normal((dz, dz))
+    r = np.sum((z @ (B + B.T)) * z, axis=1) + z @ rng.standard_normal(dz)  # indefinite
+    w = rng.random(n)
+    w /= w.sum()
+    model = subpolicy.fit_quadratic_model(z, r, w, ridge)
+    m, mr = w @ z, w @ r
+    s, sr = np.sqrt(w @ (z - m) ** 2), np.sqrt(w @ (r - mr) ** 2)
+    zs, rs = (z - m) / s, (r - mr) / sr
+    phi = quadratic_features(zs)
+    pen = np.sqrt(ridge) * np.eye(phi.shape[1])[1:]
+    sw = np.sqrt(w)[:, None]
+    beta = np.linalg.lstsq(np.r_[sw * phi, pen], np.r_[sw[:, 0] * rs, np.zeros(len(pen))])[0]
+    a, b = np.triu_indices(dz)
+    Q = np.zeros((dz, dz))
+    Q[a, b] = beta[1 + dz :]
+    lam, V = np.linalg.eigh(0.5 * (Q + Q.T))
+    Q = (V * np.minimum(lam, 0.0)) @ V.T
+    assert lam.max() > 0.1  # the clipping matters
+    resid = rs - np.sum((zs @ Q) * zs, axis=1)
+    X = np.c_[np.ones(n), zs]
+    lin = np.linalg.lstsq(np.r_[sw * X, pen[:dz, : 1 + dz]], np.r_[sw[:, 0] * resid, np.zeros(dz)])[
+        0
+    ]
+    expected = np.sum((zs @ Q) * zs, axis=1) + X @ lin
+    np.testing.assert_allclose(model(z), expected, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(model.Q, Q / np.outer(s, s), rtol=1e-9, atol=1e-12)

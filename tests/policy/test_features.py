@@ -62,3 +62,17 @@ def test_weighted_quadratic_gram_keeps_a_nan_sample_visible():
     x[7, 2] = np.nan
     gram, _ = weighted_quadratic_gram(x, np.full(50, 0.02), np.ones(50))
     assert np.isnan(gram[0, 3]) and np.isfinite(gram[0, 1])
+
+
+def test_weighted_quadratic_gram_of_standardised_inputs():
+    from ladips.policy.features import weighted_quadratic_gram
+
+    rng = np.random.default_rng(8)
+    x, y, w = 3.0 * rng.standard_normal((300, 6)) + 5.0, rng.standard_normal(300), rng.random(300)
+    center, scale = x.mean(axis=0), x.std(axis=0)
+    z = (x - center) / scale
+    gram, rhs = weighted_quadratic_gram(x, w, y, center=center, scale=scale)
+    phi = quadratic_features(z)
+    expected = phi.T @ (w[:, None] * phi)
+    np.testing.assert_allclose(gram, expected, rtol=0, atol=1e-13 * np.abs(expected).max())
+    np.testing.assert_allclose(rhs, phi.T @ (w * y), rtol=0, atol=1e-12)

@@ -47,6 +47,35 @@ def test_densities_match_scipy(rng):
     )
 
 
+@pytest.mark.parametrize("dx", [0, 2])
+def test_compiled_densities_over_several_blocks(rng, dx):
+    """The compiled pass over blocks of 128 samples: 300 samples (two blocks and a part) against
+    scipy; one component alone gives the stacked pass's numbers bit for bit; a NaN stays a NaN."""
+    policy = random_policy(rng, K=3, d=5, dx=dx)
+    x, t = rng.standard_normal((300, dx)), rng.standard_normal((300, 5))
+    stacked = policy.component_log_probs(x, t)
+    np.testing.assert_allclose(stacked, scipy_component_logpdf(policy, x, t), rtol=1e-11)
+    psi = np.c_[x, np.ones(300)]
+    for j in range(3):
+        alone = gaussian_log_density(t, psi, policy.A[j], policy.cov[j])
+        np.testing.assert_array_equal(alone, stacked[:, j])
+    t[130, 2] = np.nan  # (the policy's own methods refuse it; the kernel passes it on)
+    with_nan = gaussian_log_density(t, psi, policy.A[0], policy.cov[0])
+    assert np.isnan(with_nan[130]) and np.isfinite(np.delete(with_nan, 130)).all()
+
+
+def test_gating_kl_and_entropy_equal_numpys(rng):
+    from ladips.policy.mixture import gating_kl_and_entropy
+
+    p, q = random_policy(rng, K=4, dx=2), random_policy(rng, K=4, dx=2)
+    x = rng.standard_normal((300, 2))
+    log_p, log_q = p.gating_log_probs(x), q.gating_log_probs(x)
+    kl, entropy = gating_kl_and_entropy(log_p, log_q)
+    assert kl == pytest.approx(np.mean(np.sum(np.exp(log_p) * (log_p - log_q), axis=1)), rel=1e-13)
+    assert entropy == pytest.approx(np.mean(-np.sum(np.exp(log_p) * log_p, axis=1)), rel=1e-13)
+    assert kl == p.gating_kl(q, x) and entropy == p.gating_entropy(x)
+
+
 def test_probabilities_sum_to_one_and_stay_finite_far_away(rng):
     policy = random_policy(rng)
     x = 1e3 * rng.standard_normal((50, 2))

@@ -8,6 +8,7 @@ means the same on every problem.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpotrf, dpotrs
 
@@ -15,6 +16,7 @@ from .._math import log_softmax, weighted_outer_sums
 
 __all__ = [
     "SCALE_FLOOR",
+    "ridge_cholesky",
     "ridge_solve",
     "standardise_columns",
     "unstandardise",
@@ -25,6 +27,28 @@ __all__ = [
 
 SCALE_FLOOR = 1e-6
 """Smallest weighted scale, as a fraction of the unweighted scale of the same column."""
+
+
+@njit(cache=True)
+def _weighted_mean_scale(
+    values: np.ndarray, weights: np.ndarray, least: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Σ_i w_i v_i and max(√(Σ_i w_i (v_i − mean)²), least) (1 where that is 0) per column of
+    ``values`` (n, d), in two passes over the rows (the columns' sums side by side)."""
+    n, d = values.shape
+    mean, scale = np.zeros(d), np.zeros(d)
+    for i in range(n):
+        for a in range(d):
+            mean[a] += weights[i] * values[i, a]
+    for i in range(n):
+        for a in range(d):
+            t = values[i, a] - mean[a]
+            scale[a] += weights[i] * t * t
+    for a in range(d):
+        scale[a] = max(np.sqrt(scale[a]), least[a])
+        if not scale[a] > 0:
+            scale[a] = 1.0
+    return mean, scale
 
 
 def weighted_moments(
@@ -39,33 +63,56 @@ def weighted_moments(
     The scale is at least ``floor`` times ``reference`` (default: the unweighted standard deviation
     of the column; pass the full batch's when ``values`` is a subset); a constant column gets 1.
     """
-    mean = weights @ values
-    var = weights @ (values - mean) ** 2
+    values = np.asarray(values, dtype=float)
     ref = values.std(axis=0) if reference is None else reference
-    scale = np.maximum(np.sqrt(var), floor * ref)
-    scale = np.where(scale > 0, scale, 1.0)
-    return mean, scale
+    columns = values.reshape(values.shape[0], -1)
+    least = floor * np.asarray(ref, dtype=float).reshape(-1)
+    mean, scale = _weighted_mean_scale(
+        columns,
+        np.asarray(weights, dtype=float),
+        least if least.size == columns.shape[1] else np.full(columns.shape[1], least[0]),
+    )
+    return mean.reshape(values.shape[1:]), scale.reshape(values.shape[1:])
 
 
-def ridge_solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
+def ridge_cholesky(gram: np.ndarray, ridge: float) -> np.ndarray | None:
+    """The lower Cholesky factor of G + ridge·I′ (I′ the identity without its first, intercept,
+    entry), or None if that matrix is not positive definite.
+
+    ``gram`` (F, F): only its lower triangle is read; a Fortran-ordered matrix (as
+    :func:`~ladips.policy.features.weighted_quadratic_gram` returns) is factorised in a copy in
+    place. The factor's upper triangle is not cleared. Its leading k × k block is the factor of the
+    leading k × k block of G + ridge·I′: a fit on the first k features reuses it.
+    """
+    F = gram.shape[-1]
+    reg = gram.copy(order="K")
+    reg.ravel(order="K")[F + 1 :: F + 1] += ridge  # the diagonal (a view) but the intercept
+    chol, info = dpotrf(reg, lower=1, clean=0, overwrite_a=1)
+    return chol if info == 0 else None
+
+
+def ridge_solve(
+    gram: np.ndarray, rhs: np.ndarray, ridge: float, chol: np.ndarray | None = None
+) -> np.ndarray:
     """β (..., F) of (G + ridge·I′) β = b, I′ the identity without its first (intercept) entry.
 
     ``gram`` (..., F, F): weighted Gram matrices Φᵀ diag(w) Φ, stacked for several fits (for a single
-    fit only the lower triangle is read); ``rhs`` (..., F) = Φᵀ diag(w) y.
+    fit only the lower triangle is read); ``rhs`` (..., F) = Φᵀ diag(w) y. For a single fit,
+    ``chol`` is :func:`ridge_cholesky` of ``gram``, if the caller has it; where G + ridge·I′ is not
+    positive definite, the least-squares solution.
     """
     F = gram.shape[-1]
-    reg = gram.copy(order="K")  # a Fortran-ordered Gram matrix (weighted_quadratic_gram) stays so:
-    # LAPACK factorises it in place
-    diagonal = np.arange(1, F)
-    reg[..., diagonal, diagonal] += ridge  # not the intercept
-    if reg.ndim == 2:  # the lower triangle is enough
-        chol, info = dpotrf(reg, lower=1, clean=0, overwrite_a=1)
-        if info == 0:
+    if gram.ndim == 2:
+        chol = ridge_cholesky(gram, ridge) if chol is None else chol
+        if chol is not None:
             return dpotrs(chol, rhs, lower=1)[0]
-        reg = gram.copy()  # the failed factorisation overwrote it
-        reg[diagonal, diagonal] += ridge
+        reg = gram.copy()
+        reg[np.arange(1, F), np.arange(1, F)] += ridge
         full = np.tril(reg) + np.tril(reg, -1).T
         return np.linalg.lstsq(full, rhs, rcond=None)[0]
+    reg = gram.copy()
+    diagonal = np.arange(1, F)
+    reg[..., diagonal, diagonal] += ridge  # not the intercept
     try:
         return np.linalg.solve(reg, rhs[..., None])[..., 0]
     except LinAlgError:  # a singular fit in the stack: least squares for all of them

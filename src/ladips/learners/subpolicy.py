@@ -36,12 +36,12 @@ import numpy as np
 from numba import njit
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from .._math import effective_sample_size, normalised_exp, responsibility_weights
+from .._math import normalised_exp, responsibility_weights, symmetric_eigh
 from ..policy import GaussianMixturePolicy, linear_features
 from ..policy.features import triu_pairs, weighted_quadratic_gram
 from ..policy.mixture import cholesky_inverse, expected_gaussian_kl, gaussian_log_density
 from ._dual import DUAL_STARTS, ETA_MAX, increasing_root, minimise_dual, root_tolerance
-from ._regression import ridge_solve, weighted_moments
+from ._regression import ridge_cholesky, ridge_solve, weighted_moments
 from .base import Batch, core_metrics
 
 __all__ = [
@@ -108,11 +108,11 @@ def subpolicy_weights(
     ess : float
         The ESS of w, the starvation criterion.
     """
-    w, s = responsibility_weights(log_joint, j, power, importance * focus)
+    w, s, ess = responsibility_weights(log_joint, j, power, importance * focus)
     if not s > 0:
         return np.zeros_like(focus), 0.0
     w /= s
-    return w, float(effective_sample_size(w))
+    return w, ess
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,18 @@ class QuadraticModel:
     def __call__(self, z: np.ndarray) -> np.ndarray:
         """R at z = (θ, x), shape (n, dθ + dx) -> (n,)."""
         return np.sum((z @ self.Q) * z, axis=1) + z @ self.linear + self.const
+
+
+@functools.lru_cache(maxsize=16)
+def _pair_index(d: int) -> tuple[np.ndarray, np.ndarray]:
+    """For the pairs (a, b), a ≤ b, of :func:`~ladips.policy.features.triu_pairs`: their index
+    a·d + b in a flattened (d, d) matrix, and 2 − δ_ab (the coefficient of z_a z_b in zᵀQz per
+    entry Q_ab of a symmetric Q); read-only."""
+    a, b = triu_pairs(d)
+    flat, weight = a * d + b, np.where(a == b, 1.0, 2.0)
+    flat.setflags(write=False)
+    weight.setflags(write=False)
+    return flat, weight
 
 
 def fit_quadratic_model(
@@ -171,19 +183,22 @@ def fit_quadratic_model(
         z, rewards, w = z[keep], rewards[keep], w[keep] / w[keep].sum()
     m, s = weighted_moments(z, w, reference=ref_z)
     mr, sr = weighted_moments(rewards, w, reference=ref_r)
-    zs = (z - m) / s
-    rs = (rewards - mr) / sr
-    gram, rhs = weighted_quadratic_gram(zs, w, rs)
-    beta = ridge_solve(gram, rhs, ridge)
-    a, b = triu_pairs(dz)
-    Qs = np.zeros((dz, dz))
-    Qs[a, b] = beta[1 + dz :]
+    gram, rhs = weighted_quadratic_gram(z, w, (rewards - mr) / sr, center=m, scale=s)
+    chol = ridge_cholesky(gram, ridge)
+    beta = ridge_solve(gram, rhs, ridge, chol)
+    flat, pair_weight = _pair_index(dz)
+    Qs = np.zeros(dz * dz)
+    Qs[flat] = beta[1 + dz :]
+    Qs = Qs.reshape(dz, dz)
     Qs = 0.5 * (Qs + Qs.T)  # diagonal kept, off-diagonal coefficient halved onto both entries
-    lam, V = np.linalg.eigh(Qs)
+    lam, V = symmetric_eigh(Qs)
     Qs = (V * np.minimum(lam, 0.0)) @ V.T
-    resid = rs - np.sum((zs @ Qs) * zs, axis=1)
-    w_resid = w * resid
-    lin = ridge_solve(gram[: 1 + dz, : 1 + dz], np.append(w_resid.sum(), w_resid @ zs), ridge)
+    # the linear refit on the residual rs − zsᵀQs zs: its right-hand side Σ w (1, zs)(rs − zsᵀQs zs)
+    # from the Gram's moments of degree ≤ 3, Σ w (1, zs) zs_a zs_b, against q_ab = (2 − δ_ab) Qs_ab
+    lead = slice(0, 1 + dz)
+    q = Qs.ravel()[flat] * pair_weight
+    lin_rhs = rhs[lead] - gram[lead, 1 + dz :] @ q
+    lin = ridge_solve(gram[lead, lead], lin_rhs, ridge, None if chol is None else chol[lead, lead])
     # back to z: zs = (z − m)/s
     Q = Qs / np.outer(s, s)
     linear = lin[1:] / s - 2.0 * Q @ m
@@ -317,7 +332,7 @@ class SubpolicyProblem:
         last = _LAST_SPECTRUM[0]
         if last[0] is self:
             return last[1]
-        mu, V = np.linalg.eigh(self.chol.T @ self.Qtt @ self.chol)
+        mu, V = symmetric_eigh(self.chol.T @ self.Qtt @ self.chol)
         B = (self.chol @ V).T @ self.G
         spectrum = mu, np.sum((B @ self.C) * B, axis=1)
         _LAST_SPECTRUM[0] = (self, spectrum)
@@ -473,19 +488,20 @@ def _checked(
     """(A′, Σ′, L′) at ``params`` = (η, ω) if they are finite and meet both bounds (to ``tol``),
     else None (docs/algorithms.md §8.1); L′ is the Cholesky factor of Σ′ the check computed."""
     d = pb.A.shape[0]
-    finite = bool(np.all(np.isfinite(params)))
+    finite = math.isfinite(params[0]) and math.isfinite(params[1])
     new = pb.solve(params[0], params[1], factor) if finite else None
-    if new is None or not (np.all(np.isfinite(new[0])) and np.all(np.isfinite(new[1]))):
+    if new is None or not (np.isfinite(new[0]).all() and np.isfinite(new[1]).all()):
         return None
     A_new, cov_new = new[0], 0.5 * (new[1] + new[1].T)
-    try:
-        chol = np.linalg.cholesky(cov_new)
-    except np.linalg.LinAlgError:
+    chol, info = dpotrf(
+        cov_new, lower=1, clean=1
+    )  # np.linalg.cholesky's numbers, without its wrapper
+    if info != 0:
         return None
     logdet = 2.0 * np.log(np.diag(chol)).sum()
     kl = expected_gaussian_kl(A_new, cov_new, logdet, pb.A, pb.P, pb.logdet_cov, pb.C)
     entropy = 0.5 * (logdet + d * (_LOG_2PI + 1.0))
-    ok = kl <= pb.xi * (1 + tol) and entropy >= pb.beta - tol
+    ok = kl <= pb.xi * (1 + tol) and entropy >= pb.beta - tol  # False for a NaN
     return (A_new, cov_new, chol) if ok else None
 
 

@@ -17,6 +17,8 @@ import functools
 import numpy as np
 from numba import njit
 
+from .._math import FASTMATH_SUMS
+
 __all__ = [
     "linear_features",
     "n_quadratic_features",
@@ -71,31 +73,37 @@ def quadratic_features(contexts: np.ndarray) -> np.ndarray:
     return out
 
 
-_SUMS = {"reassoc", "contract"}
-"""numba fastmath flags of the moment sums: reordered and fused sums (vectorised over the samples),
-no assumptions about NaN or inf, so that non-finite inputs stay non-finite."""
-
-
-_BLOCK = 64
+_BLOCK = 128
 """Samples per block of the moment sums: a block's rows (152 × 64 doubles for d = 16) stay in the
 core's cache while every row pair runs over them."""
 
 
-@njit(cache=True, fastmath=_SUMS)
-def _block_rows(zT: np.ndarray, root_w: np.ndarray, lo: int, rows: np.ndarray) -> int:
-    """rows[:, :m] = [√w z_a for a < d; √w p_k for every pair k] of samples lo..lo+m−1, p_k = z_a z_b
-    (k = (a, b) in row-major order); returns m."""
-    d = zT.shape[0]
-    m = min(rows.shape[1], zT.shape[1] - lo)
+@njit(cache=True, fastmath=FASTMATH_SUMS)
+def _block_rows(
+    x: np.ndarray,
+    center: np.ndarray,
+    scale: np.ndarray,
+    root_w: np.ndarray,
+    lo: int,
+    z: np.ndarray,
+    rows: np.ndarray,
+) -> int:
+    """z[:, :m] = (x − center)/scale transposed and rows[:, :m] = [√w z_a for a < d; √w p_k for every
+    pair k] of samples lo..lo+m−1, p_k = z_a z_b (k = (a, b) in row-major order); returns m."""
+    d = x.shape[1]
+    m = min(rows.shape[1], x.shape[0] - lo)
+    for i in range(m):  # the block's rows of x, standardised
+        for a in range(d):
+            z[a, i] = (x[lo + i, a] - center[a]) / scale[a]
     k = d
     for a in range(d):
-        za = zT[a, lo : lo + m]
+        za, ra = z[a], rows[a]
         for i in range(m):
-            rows[a, i] = root_w[lo + i] * za[i]
+            ra[i] = root_w[lo + i] * za[i]
         for b in range(a, d):
-            zb = zT[b, lo : lo + m]
+            zb, rk = z[b], rows[k]
             for i in range(m):
-                rows[k, i] = rows[a, i] * zb[i]
+                rk[i] = ra[i] * zb[i]
             k += 1
     return m
 
@@ -108,7 +116,7 @@ def _add(out: np.ndarray, at: tuple[int, int, int, int], t: int, va: float, vb: 
         out[s1 + t - start1] += vb
 
 
-@njit(cache=True, fastmath=_SUMS)
+@njit(cache=True, fastmath=FASTMATH_SUMS)
 def _row_pair(
     u0: np.ndarray,
     u1: np.ndarray,
@@ -148,17 +156,25 @@ def _row_pair(
         _add(out, at, last, a0, b0)
 
 
-@njit(cache=True, fastmath=_SUMS)
+@njit(cache=True, fastmath=FASTMATH_SUMS)
 def _moments_kernel(
-    zT: np.ndarray, w: np.ndarray, y: np.ndarray, plan: np.ndarray, out: np.ndarray, rhs: np.ndarray
+    x: np.ndarray,
+    center: np.ndarray,
+    scale: np.ndarray,
+    w: np.ndarray,
+    y: np.ndarray,
+    plan: np.ndarray,
+    out: np.ndarray,
+    rhs: np.ndarray,
 ) -> None:
-    d, n = zT.shape
+    n, d = x.shape
     root_w = np.sqrt(w)
+    z = np.empty((d, _BLOCK))
     rows = np.empty((d + d * (d + 1) // 2, _BLOCK))
     out[:] = 0.0
     rhs[:] = 0.0
     for lo in range(0, n, _BLOCK):
-        m = _block_rows(zT, root_w, lo, rows)
+        m = _block_rows(x, center, scale, root_w, lo, z, rows)
         sw, swy = root_w[lo : lo + m], root_w[lo : lo + m] * y[lo : lo + m]
         out[0] += np.sum(sw * sw)
         rhs[0] += np.sum(sw * swy)
@@ -214,20 +230,28 @@ def _moment_plan(d: int) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def weighted_quadratic_gram(
-    x: np.ndarray, weights: np.ndarray, y: np.ndarray
+    x: np.ndarray,
+    weights: np.ndarray,
+    y: np.ndarray,
+    center: np.ndarray | None = None,
+    scale: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Φᵀ diag(w) Φ and Φᵀ diag(w) y of the quadratic features Φ = ``quadratic_features(x)``.
+    """Φᵀ diag(w) Φ and Φᵀ diag(w) y of the quadratic features Φ = ``quadratic_features(z)`` of
+    z = (x − center)/scale (default: z = x).
 
-    Every Gram entry is a weighted moment Σ_i w_i x_i^α of degree |α| ≤ 4, and most appear several
+    Every Gram entry is a weighted moment Σ_i w_i z_i^α of degree |α| ≤ 4, and most appear several
     times (each of the C(d + 3, 4) fourth moments in up to six entries): the C(d + 4, 4) distinct
-    ones are summed once, in a compiled pass over the samples, and spread to the matrix. For
-    d = 16, n = 500 (a reaching update's reward model) that is 2.4 times fewer multiplications than
-    the Gram product of the 500 × 153 features and half its time (docs/design-notes.md).
+    ones are summed once, in a compiled pass over the samples (standardising them on the way), and
+    spread to the matrix. For d = 16, n = 500 (a reaching update's reward model) that is 2.4 times
+    fewer multiplications than the Gram product of the 500 × 153 features and half its time
+    (docs/design-notes.md).
 
     Parameters
     ----------
     x : array, shape (n, d)
     weights, y : arrays, shape (n,)
+    center, scale : arrays, shape (d,), optional
+        Subtracted from and dividing the columns of x before the features are formed.
 
     Returns
     -------
@@ -236,10 +260,13 @@ def weighted_quadratic_gram(
     rhs : array, shape (F,)
     """
     x = _as_2d(x, "x")
-    plan, gram_index, size = _moment_plan(x.shape[1])
+    d = x.shape[1]
+    plan, gram_index, size = _moment_plan(d)
     moments, rhs = np.empty(size), np.empty(gram_index.shape[0])
     _moments_kernel(
-        np.ascontiguousarray(x.T),
+        np.ascontiguousarray(x),
+        np.zeros(d) if center is None else np.ascontiguousarray(center, dtype=float),
+        np.ones(d) if scale is None else np.ascontiguousarray(scale, dtype=float),
         np.ascontiguousarray(weights, dtype=float),
         np.ascontiguousarray(y, dtype=float),
         plan,

@@ -31,10 +31,11 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 from scipy.linalg.lapack import dtrtrs
 
 from .._io import atomic_write_bytes, npz_bytes
-from .._math import log_softmax, logsumexp, weighted_outer_sums
+from .._math import FASTMATH_SUMS, log_softmax, logsumexp, weighted_outer_sums
 from .._validation import check_array, check_rng
 from ._densities import ACTIVE_THRESHOLD, MixtureDensities, draw_components
 from .features import linear_features, n_quadratic_features, quadratic_features
@@ -88,6 +89,56 @@ def expected_gaussian_kl(
     return 0.5 * (trace + maha - d + logdet_q - logdet_p)
 
 
+_DENSITY_BLOCK = 128
+"""Samples per block of :func:`_log_density_kernel`: a block's residuals (dθ × 128 doubles) stay in
+the L1 cache while the whitening sums run over them."""
+
+
+@njit(cache=True, fastmath=FASTMATH_SUMS)
+def _log_density_kernel(
+    thetaT: np.ndarray,
+    psiT: np.ndarray,
+    A: np.ndarray,
+    chol_inv: np.ndarray,
+    logdet: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out[k, i] = log N(θ_i | A_k ψ_i, Σ_k) from θᵀ (d, n), ψᵀ (p, n), A (k, d, p), L⁻¹ (k, d, d)
+    lower triangular and log|Σ_k| (k,): e = θ − A_k ψ, u = L_k⁻¹ e, −½(uᵀu + log|Σ_k| + d log 2π),
+    over blocks of samples (each sample's arithmetic the same in every block and stack)."""
+    d, n = thetaT.shape
+    p = psiT.shape[0]
+    const = d * _LOG_2PI
+    diff = np.empty((d, _DENSITY_BLOCK))
+    white = np.empty(_DENSITY_BLOCK)
+    maha = np.empty(_DENSITY_BLOCK)
+    for lo in range(0, n, _DENSITY_BLOCK):
+        m = min(_DENSITY_BLOCK, n - lo)
+        for k in range(A.shape[0]):
+            for a in range(d):  # e_a = θ_a − Σ_q A_aq ψ_q (1-D rows: the loops vectorise)
+                e_a, theta_a = diff[a], thetaT[a, lo : lo + m]
+                for i in range(m):
+                    e_a[i] = theta_a[i]
+                for q in range(p):
+                    c, psi_q = A[k, a, q], psiT[q, lo : lo + m]
+                    for i in range(m):
+                        e_a[i] -= c * psi_q[i]
+            for i in range(m):
+                maha[i] = 0.0
+            for a in range(d):  # u_a = Σ_{b ≤ a} (L⁻¹)_ab e_b, uᵀu summed
+                c, e_b = chol_inv[k, a, 0], diff[0]
+                for i in range(m):
+                    white[i] = c * e_b[i]
+                for b in range(1, a + 1):
+                    c, e_b = chol_inv[k, a, b], diff[b]
+                    for i in range(m):
+                        white[i] += c * e_b[i]
+                for i in range(m):
+                    maha[i] += white[i] * white[i]
+            for i in range(m):
+                out[k, lo + i] = -0.5 * (maha[i] + logdet[k] + const)
+
+
 def _log_density(
     thetas: np.ndarray,
     psi: np.ndarray,
@@ -95,21 +146,44 @@ def _log_density(
     chol_inv: np.ndarray,
     logdet: np.ndarray,
 ) -> np.ndarray:
-    """log N(θ_i | A_k ψ_i, Σ_k) for stacked components, shape (n, k)."""
-    diff = thetas[None, :, :] - psi @ np.swapaxes(A, 1, 2)  # (k, n, d)
-    white = diff @ np.swapaxes(chol_inv, 1, 2)
-    np.multiply(white, white, out=white)
-    maha = (white @ np.ones(thetas.shape[1])).T  # a product: 4x faster than sum(axis=2) for d = 9
-    return -0.5 * (maha + logdet + thetas.shape[1] * _LOG_2PI)
+    """log N(θ_i | A_k ψ_i, Σ_k) for stacked components, shape (n, k) (a transposed C array), from
+    L_k⁻¹ (k, d, d) and log|Σ_k| (k,); compiled (:func:`_log_density_kernel`)."""
+    out = np.empty((A.shape[0], thetas.shape[0]))
+    _log_density_kernel(
+        np.ascontiguousarray(thetas.T, dtype=float),
+        np.ascontiguousarray(psi.T, dtype=float),
+        np.ascontiguousarray(A, dtype=float),
+        np.ascontiguousarray(chol_inv, dtype=float),
+        np.ascontiguousarray(logdet, dtype=float),
+        out,
+    )
+    return out.T
 
 
 def gating_kl_and_entropy(log_p: np.ndarray, log_q: np.ndarray) -> tuple[float, float]:
     """mean_i KL(p(·|x_i)‖q(·|x_i)) and mean_i H(p(·|x_i)) of two gatings from their log
-    probabilities (n, K) on the same contexts (as :meth:`GaussianMixturePolicy.gating_kl` and
-    :meth:`~GaussianMixturePolicy.gating_entropy` compute them)."""
-    p = np.exp(log_p)
-    kl = float(np.mean(np.sum(p * (log_p - log_q), axis=1)))
-    return kl, float(np.mean(-np.sum(p * log_p, axis=1)))
+    probabilities (n, K) on the same contexts (:meth:`GaussianMixturePolicy.gating_kl` and
+    :meth:`~GaussianMixturePolicy.gating_entropy` compute them so), in one compiled pass."""
+    kl, entropy = _gating_kl_entropy_sums(
+        np.asarray(log_p, dtype=float), np.asarray(log_q, dtype=float)
+    )
+    return kl / log_p.shape[0], entropy / log_p.shape[0]
+
+
+@njit(cache=True)
+def _gating_kl_entropy_sums(log_p: np.ndarray, log_q: np.ndarray) -> tuple[float, float]:
+    """Σ_i Σ_k p_ik (log p_ik − log q_ik) and −Σ_i Σ_k p_ik log p_ik, p = exp(log p), each row's
+    terms summed in order (a p of 0 against log q = −inf gives NaN, as in numpy)."""
+    kl = entropy = 0.0
+    for i in range(log_p.shape[0]):
+        row_kl = row_h = 0.0
+        for k in range(log_p.shape[1]):
+            p = np.exp(log_p[i, k])
+            row_kl += p * (log_p[i, k] - log_q[i, k])
+            row_h -= p * log_p[i, k]
+        kl += row_kl
+        entropy += row_h
+    return kl, entropy
 
 
 def cholesky_inverse(chol: np.ndarray) -> np.ndarray:
@@ -571,13 +645,12 @@ class GaussianMixturePolicy(MixtureDensities):
         """mean_i KL(self(·|x_i) || other(·|x_i)) of the gatings."""
         self._check_same_shape(other)
         log_p = self.gating_log_probs(contexts)
-        log_q = other.gating_log_probs(contexts)
-        return float(np.mean(np.sum(np.exp(log_p) * (log_p - log_q), axis=1)))
+        return gating_kl_and_entropy(log_p, other.gating_log_probs(contexts))[0]
 
     def gating_entropy(self, contexts: np.ndarray) -> float:
         """mean_i H(π(·|x_i)) of the gating, in nats."""
         log_p = self.gating_log_probs(contexts)
-        return float(np.mean(-np.sum(np.exp(log_p) * log_p, axis=1)))
+        return gating_kl_and_entropy(log_p, log_p)[1]
 
     def _check_same_shape(self, other: GaussianMixturePolicy) -> None:
         if not isinstance(other, GaussianMixturePolicy) or other._A.shape != self._A.shape:
