@@ -252,3 +252,29 @@ def test_reward_model_equals_a_straightforward_fit_with_an_indefinite_quadratic(
     expected = np.sum((zs @ Q) * zs, axis=1) + X @ lin
     np.testing.assert_allclose(model(z), expected, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(model.Q, Q / np.outer(s, s), rtol=1e-9, atol=1e-12)
+
+
+def test_factor_from_the_spectrum_equals_the_inverse_of_lambda():
+    rng = np.random.default_rng(12)
+    d = 6
+    L = np.linalg.cholesky(random_spd(rng, d))
+    Qtt = -random_spd(rng, d) + 0.3 * np.eye(d)  # indefinite: Λ is PD only above η_min
+    pb = subpolicy.SubpolicyProblem(
+        A=rng.standard_normal((d, 2)),
+        chol=L,
+        P=np.linalg.inv(L @ L.T),
+        logdet_cov=float(np.linalg.slogdet(L @ L.T)[1]),
+        Qtt=Qtt,
+        G=rng.standard_normal((d, 2)),
+        C=np.eye(2),
+        xi=1.0,
+        beta=-5.0,
+    )
+    eta_min = pb.eta_min()
+    for eta in (1.5 * eta_min, 10.0 * eta_min):
+        F, logdet = pb.factor(eta)
+        Lam = eta * pb.P - 2.0 * Qtt
+        np.testing.assert_allclose(F, np.linalg.inv(Lam), rtol=1e-10, atol=1e-12 * np.abs(F).max())
+        np.testing.assert_array_equal(F, F.T)
+        assert logdet == pytest.approx(-np.linalg.slogdet(Lam)[1], rel=1e-12)
+    assert pb.factor(0.5 * eta_min) is None

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from scipy.linalg.lapack import dpotrf, dpotrs
+from scipy.linalg.lapack import dpotrf
 
 from .._math import normalised_exp, responsibility_weights, symmetric_eigh
 from ..policy import GaussianMixturePolicy, linear_features
@@ -212,15 +212,8 @@ a hit needs the same problem object, so a problem built from another's fields ne
 
 
 _LAST_SPECTRUM: list[tuple[Any, Any]] = [(None, None)]
-"""(problem, spectrum) of the last :meth:`SubpolicyProblem.spectrum` (one entry, as ``_LAST_FACTOR``)."""
-
-
-@functools.lru_cache(maxsize=16)
-def _identity(d: int) -> np.ndarray:
-    """The identity (d, d), read-only (cached: the root finder solves with it at every step)."""
-    eye = np.eye(d)
-    eye.setflags(write=False)
-    return eye
+"""(problem, (μ, c, W)) of the last :meth:`SubpolicyProblem.spectrum` (one entry, as
+``_LAST_FACTOR``)."""
 
 
 @njit(cache=True)
@@ -283,10 +276,6 @@ class SubpolicyProblem:
     xi: float
     beta: float
 
-    @property
-    def _eye(self) -> np.ndarray:
-        return _identity(self.A.shape[0])
-
     @classmethod
     def build(
         cls,
@@ -326,20 +315,27 @@ class SubpolicyProblem:
         """μ (d,), the eigenvalues of Lᵀ Q_θθ L = V diag(μ) Vᵀ (Σ = L Lᵀ), and c (d,) = diag(B C Bᵀ)
         with B = (L V)ᵀ G: then F = Λ⁻¹ = W diag(1/(η − 2μ)) Wᵀ with W = L V for every η, and the
         dual's η-terms are sums over k of powers of 1/(η − 2μ_k) (:meth:`reduced_slope`).
-
-        The last result is kept (for this problem object), as :meth:`factor`'s.
         """
+        mu, c, _ = self._eigen()
+        return mu, c
+
+    def _eigen(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(μ, c, W) of :meth:`spectrum`; the last result is kept (for this problem object, as
+        :meth:`factor`'s)."""
         last = _LAST_SPECTRUM[0]
         if last[0] is self:
             return last[1]
         mu, V = symmetric_eigh(self.chol.T @ self.Qtt @ self.chol)
-        B = (self.chol @ V).T @ self.G
-        spectrum = mu, np.sum((B @ self.C) * B, axis=1)
-        _LAST_SPECTRUM[0] = (self, spectrum)
-        return spectrum
+        W = self.chol @ V
+        B = W.T @ self.G
+        eigen = mu, np.sum((B @ self.C) * B, axis=1), W
+        _LAST_SPECTRUM[0] = (self, eigen)
+        return eigen
 
     def factor(self, eta: float) -> tuple[np.ndarray, float] | None:
-        """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite.
+        """F = Λ⁻¹ and log|F|, or None if Λ = ηP − 2Q_θθ is not positive definite: from the
+        spectrum, F = Y Yᵀ with Y = W diag(1/√(η − 2μ)) and log|F| = log|Σ| − Σ_k log(η − 2μ_k)
+        (no factorisation of Λ; F symmetric by construction).
 
         The last result is kept (for this problem object and this η): the root finder's last step
         and the bounds check at the root ask for the same factor. F is shared: do not modify it.
@@ -347,11 +343,12 @@ class SubpolicyProblem:
         last = _LAST_FACTOR[0]
         if last[0] is self and last[1] == eta:
             return last[2]
-        chol, info = dpotrf(eta * self.P - 2.0 * self.Qtt, lower=1, clean=0)
+        mu, _, W = self._eigen()
+        lam = eta - 2.0 * mu
         fac = None
-        if info == 0:
-            F = dpotrs(chol, self._eye, lower=1)[0]
-            fac = 0.5 * (F + F.T), float(-2.0 * np.log(np.diag(chol)).sum())
+        if lam.min() > 0.0:
+            Y = W / np.sqrt(lam)
+            fac = Y @ Y.T, float(self.logdet_cov - np.log(lam).sum())
         _LAST_FACTOR[0] = (self, eta, fac)
         return fac
 
