@@ -278,3 +278,22 @@ def test_factor_from_the_spectrum_equals_the_inverse_of_lambda():
         np.testing.assert_array_equal(F, F.T)
         assert logdet == pytest.approx(-np.linalg.slogdet(Lam)[1], rel=1e-12)
     assert pb.factor(0.5 * eta_min) is None
+
+
+def test_weighted_moments_against_numpy_with_floor_and_constant_columns():
+    from ladips.learners._regression import weighted_moments
+
+    rng = np.random.default_rng(13)
+    x = rng.standard_normal((200, 3)) * [1.0, 5.0, 1e-9]
+    x[:, 2] += 2.0  # nearly constant: the floor decides its scale
+    w = rng.random(200)
+    w /= w.sum()
+    mean, scale = weighted_moments(x, w, reference=np.array([1.0, 1.0, 1.0]))
+    np.testing.assert_allclose(mean, w @ x, rtol=1e-13)
+    expected = np.sqrt(w @ (x - w @ x) ** 2)
+    np.testing.assert_allclose(scale[:2], expected[:2], rtol=1e-12)
+    assert scale[2] == 1e-6  # the floor: 1e-6 × the reference
+    m0, s0 = weighted_moments(np.full(50, 3.0), np.full(50, 0.02))
+    assert m0.shape == () and s0 == 1.0  # a constant column gets 1
+    with pytest.raises(ValueError, match="reference must be a scalar or one scale per column"):
+        weighted_moments(x, w, reference=np.ones(2))

@@ -34,9 +34,11 @@ def _weighted_mean_scale(
     values: np.ndarray, weights: np.ndarray, least: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Σ_i w_i v_i and max(√(Σ_i w_i (v_i − mean)²), least) (1 where that is 0) per column of
-    ``values`` (n, d), in two passes over the rows (the columns' sums side by side)."""
+    ``values`` (n, d), in two passes over the rows (the columns' sums side by side). A constant
+    column gets its value as the mean and the scale 1 exactly (its weighted sum may round off it)."""
     n, d = values.shape
     mean, scale = np.zeros(d), np.zeros(d)
+    changes = np.zeros(d)  # Σ_i |v_i − v_0|: 0 for a constant column
     for i in range(n):
         for a in range(d):
             mean[a] += weights[i] * values[i, a]
@@ -44,9 +46,12 @@ def _weighted_mean_scale(
         for a in range(d):
             t = values[i, a] - mean[a]
             scale[a] += weights[i] * t * t
+            changes[a] += abs(values[i, a] - values[0, a])
     for a in range(d):
         scale[a] = max(np.sqrt(scale[a]), least[a])
-        if not scale[a] > 0:
+        if n > 0 and changes[a] == 0.0:
+            mean[a], scale[a] = values[0, a], 1.0
+        elif not scale[a] > 0:
             scale[a] = 1.0
     return mean, scale
 
@@ -67,11 +72,14 @@ def weighted_moments(
     ref = values.std(axis=0) if reference is None else reference
     columns = values.reshape(values.shape[0], -1)
     least = floor * np.asarray(ref, dtype=float).reshape(-1)
-    mean, scale = _weighted_mean_scale(
-        columns,
-        np.asarray(weights, dtype=float),
-        least if least.size == columns.shape[1] else np.full(columns.shape[1], least[0]),
-    )
+    if least.size == 1:
+        least = np.full(columns.shape[1], least[0])
+    elif least.size != columns.shape[1]:
+        raise ValueError(
+            f"reference must be a scalar or one scale per column ({columns.shape[1]}), "
+            f"got shape {np.shape(ref)}"
+        )
+    mean, scale = _weighted_mean_scale(columns, np.asarray(weights, dtype=float), least)
     return mean.reshape(values.shape[1:]), scale.reshape(values.shape[1:])
 
 
@@ -79,10 +87,11 @@ def ridge_cholesky(gram: np.ndarray, ridge: float) -> np.ndarray | None:
     """The lower Cholesky factor of G + ridge·I′ (I′ the identity without its first, intercept,
     entry), or None if that matrix is not positive definite.
 
-    ``gram`` (F, F): only its lower triangle is read; a Fortran-ordered matrix (as
-    :func:`~ladips.policy.features.weighted_quadratic_gram` returns) is factorised in a copy in
-    place. The factor's upper triangle is not cleared. Its leading k × k block is the factor of the
-    leading k × k block of G + ridge·I′: a fit on the first k features reuses it.
+    ``gram`` (F, F): only its lower triangle is read. It is copied in its own memory order, so that
+    a Fortran-ordered matrix (as :func:`~ladips.policy.features.weighted_quadratic_gram` returns)
+    goes to LAPACK without a second copy; the factor's upper triangle is not cleared. Its leading
+    k × k block is the factor of the leading k × k block of G + ridge·I′: a fit on the first k
+    features reuses it.
     """
     F = gram.shape[-1]
     reg = gram.copy(order="K")

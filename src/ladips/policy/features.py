@@ -74,8 +74,9 @@ def quadratic_features(contexts: np.ndarray) -> np.ndarray:
 
 
 _BLOCK = 128
-"""Samples per block of the moment sums: a block's rows (152 × 64 doubles for d = 16) stay in the
-core's cache while every row pair runs over them."""
+"""Samples per block of the moment sums: a block's rows (152 × 128 doubles, 156 KB, for d = 16) stay
+in the core's 512 KB L2 cache while every row pair runs over them (128 was 15 % faster than 64 and
+as fast as 256: docs/design-notes.md)."""
 
 
 @njit(cache=True, fastmath=FASTMATH_SUMS)
