@@ -229,12 +229,17 @@ def _signal_run(out, sig, iterations, trials, workers, at_iteration, run=None):
     return proc, err, pids
 
 
-def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=60, run=None):
-    """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded), check
-    that its trial processes ended, resume it, and check that the result files are byte-identical to an uninterrupted run's. Returns the
-    interrupted run's stderr and the statuses of its trials."""
+def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=150, run=None):
+    """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded, 3 to
+    19), check that its trial processes ended, resume it, and check that the result files are
+    byte-identical to an uninterrupted run's. Returns the interrupted run's stderr and the statuses
+    of its trials.
+
+    The quadratic run has 150 iterations (about 4 s) so that it cannot finish between the checkpoint
+    the test sees and the signal's arrival on a loaded machine: with 60 iterations a trial of the
+    CI's parallel suite once ran from iteration 15 to its end in that gap."""
     out = tmp_path / "interrupted"
-    target = int(np.random.default_rng(seed).integers(3, iterations // 3))
+    target = int(np.random.default_rng(seed).integers(3, min(20, iterations // 3)))
     _, err, pids = _signal_run(out, sig, iterations, trials, workers, target, run)
     deadline = time.monotonic() + 10
     while not all(_gone(pid) for pid in pids) and time.monotonic() < deadline:
