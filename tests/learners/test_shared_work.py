@@ -293,7 +293,10 @@ def test_weighted_moments_against_numpy_with_floor_and_constant_columns():
     expected = np.sqrt(w @ (x - w @ x) ** 2)
     np.testing.assert_allclose(scale[:2], expected[:2], rtol=1e-12)
     assert scale[2] == 1e-6  # the floor: 1e-6 × the reference
+    # a constant column: scale 1 without a reference (its weighted mean rounds off 3.0 here), the
+    # floor with one (a subset of one value)
     m0, s0 = weighted_moments(np.full(50, 3.0), np.full(50, 0.02))
-    assert m0.shape == () and s0 == 1.0  # a constant column gets 1
+    assert m0.shape == () and s0 == 1.0
+    assert weighted_moments(np.full(50, 3.0), np.full(50, 0.02), reference=2.0)[1] == 2e-6
     with pytest.raises(ValueError, match="reference must be a scalar or one scale per column"):
         weighted_moments(x, w, reference=np.ones(2))

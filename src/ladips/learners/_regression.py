@@ -35,7 +35,7 @@ def _weighted_mean_scale(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Σ_i w_i v_i and max(√(Σ_i w_i (v_i − mean)²), least) (1 where that is 0) per column of
     ``values`` (n, d), in two passes over the rows (the columns' sums side by side). A constant
-    column gets its value as the mean and the scale 1 exactly (its weighted sum may round off it)."""
+    column's spread is 0 exactly, whatever its weighted mean rounds to."""
     n, d = values.shape
     mean, scale = np.zeros(d), np.zeros(d)
     changes = np.zeros(d)  # Σ_i |v_i − v_0|: 0 for a constant column
@@ -48,10 +48,9 @@ def _weighted_mean_scale(
             scale[a] += weights[i] * t * t
             changes[a] += abs(values[i, a] - values[0, a])
     for a in range(d):
-        scale[a] = max(np.sqrt(scale[a]), least[a])
-        if n > 0 and changes[a] == 0.0:
-            mean[a], scale[a] = values[0, a], 1.0
-        elif not scale[a] > 0:
+        spread = 0.0 if changes[a] == 0.0 else np.sqrt(scale[a])
+        scale[a] = max(spread, least[a])
+        if not scale[a] > 0:
             scale[a] = 1.0
     return mean, scale
 
