@@ -82,6 +82,21 @@ def weighted_moments(
     return mean.reshape(values.shape[1:]), scale.reshape(values.shape[1:])
 
 
+def _with_ridge(gram: np.ndarray, ridge: float) -> np.ndarray:
+    """A copy of ``gram`` (..., F, F) with ``ridge`` added to the diagonal but its first (intercept)
+    entry; a single matrix keeps its memory order (a Fortran-ordered one then goes to LAPACK without
+    a second copy) and gets the ridge through a strided view of its diagonal."""
+    F = gram.shape[-1]
+    if gram.ndim == 2:
+        reg = gram.copy(order="K")  # contiguous, so that ravel is a view
+        reg.ravel(order="K")[F + 1 :: F + 1] += ridge
+        return reg
+    reg = gram.copy()
+    diagonal = np.arange(1, F)
+    reg[..., diagonal, diagonal] += ridge
+    return reg
+
+
 def ridge_cholesky(gram: np.ndarray, ridge: float) -> np.ndarray | None:
     """The lower Cholesky factor of G + ridge·I′ (I′ the identity without its first, intercept,
     entry), or None if that matrix is not positive definite.
@@ -92,10 +107,7 @@ def ridge_cholesky(gram: np.ndarray, ridge: float) -> np.ndarray | None:
     k × k block is the factor of the leading k × k block of G + ridge·I′: a fit on the first k
     features reuses it.
     """
-    F = gram.shape[-1]
-    reg = gram.copy(order="K")
-    reg.ravel(order="K")[F + 1 :: F + 1] += ridge  # the diagonal (a view) but the intercept
-    chol, info = dpotrf(reg, lower=1, clean=0, overwrite_a=1)
+    chol, info = dpotrf(_with_ridge(gram, ridge), lower=1, clean=0, overwrite_a=1)
     return chol if info == 0 else None
 
 
@@ -109,18 +121,14 @@ def ridge_solve(
     ``chol`` is :func:`ridge_cholesky` of ``gram``, if the caller has it; where G + ridge·I′ is not
     positive definite, the least-squares solution.
     """
-    F = gram.shape[-1]
     if gram.ndim == 2:
         chol = ridge_cholesky(gram, ridge) if chol is None else chol
         if chol is not None:
             return dpotrs(chol, rhs, lower=1)[0]
-        reg = gram.copy()
-        reg[np.arange(1, F), np.arange(1, F)] += ridge
+        reg = _with_ridge(gram, ridge)
         full = np.tril(reg) + np.tril(reg, -1).T
         return np.linalg.lstsq(full, rhs, rcond=None)[0]
-    reg = gram.copy()
-    diagonal = np.arange(1, F)
-    reg[..., diagonal, diagonal] += ridge  # not the intercept
+    reg = _with_ridge(gram, ridge)
     try:
         return np.linalg.solve(reg, rhs[..., None])[..., 0]
     except LinAlgError:  # a singular fit in the stack: least squares for all of them

@@ -204,8 +204,7 @@ def max_entropy_scale(log_q: np.ndarray, epsilon: float) -> float:
     """
 
     def kl(t: float) -> float:
-        log_pi = log_softmax(t * log_q, axis=1)
-        return float(np.mean(np.sum(np.exp(log_pi) * (log_pi - log_q), axis=1)))
+        return gating_kl_and_entropy(log_softmax(t * log_q, axis=1), log_q)[0]
 
     if kl(0.0) <= epsilon:
         return 0.0

@@ -490,9 +490,9 @@ def _checked(
     if new is None or not (np.isfinite(new[0]).all() and np.isfinite(new[1]).all()):
         return None
     A_new, cov_new = new[0], 0.5 * (new[1] + new[1].T)
-    chol, info = dpotrf(
-        cov_new, lower=1, clean=1
-    )  # np.linalg.cholesky's numbers, without its wrapper
+    # np.linalg.cholesky's numbers without its wrapper; potrf does not see a NaN or an inf, hence
+    # the finiteness checks above
+    chol, info = dpotrf(cov_new, lower=1, clean=1)
     if info != 0:
         return None
     logdet = 2.0 * np.log(np.diag(chol)).sum()
