@@ -22,13 +22,15 @@ rollouts are not counted; the final test draws from its own stream, so its targe
 ≥ 25 % and mean test reward ≥ −1.1, in at most 90 s on one core for the whole run (process time is
 printed beside wall time: on a shared machine it is the one that measures the run).
 
-``--update-times`` times each SVSL step (context, expert, weight) on the data sizes of a run and a
-LaDiPS update on a batch of the same size (N_buf samples per component, K components).
+``--update-times`` times each SVSL step (the buffer weights, a context step, an expert step, a
+weight step) and an iteration's ``tell`` of each phase, on the data sizes of a run, beside a LaDiPS
+update on a batch of the same size (N_buf samples per component, K components).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import statistics
@@ -39,7 +41,9 @@ from threadpoolctl import threadpool_limits
 
 from ladips.experiments import TASKS
 from ladips.learners import LaDiPS
-from ladips.learners.svsl import SVSL
+from ladips.learners.base import Batch
+from ladips.learners.curriculum import ComponentVersion
+from ladips.learners.svsl import SVSL, sample_sizes
 from ladips.tasks.obstacle import PlanarObstacle
 
 
@@ -121,57 +125,105 @@ def _time(fn, repeat: int = 20) -> float:
     return 1000 * (time.process_time() - t) / repeat
 
 
-def _svsl_times(task: PlanarObstacle, K: int, rng: np.random.Generator) -> tuple[float, ...]:
-    """ms of an SVSL iteration on the newest component, of a fine-tuning iteration (all K) and of
-    a weight step, with K components whose buffers are full."""
+def _tell_time(learner: SVSL, task: PlanarObstacle, rng: np.random.Generator, fine: bool) -> float:
+    """ms of one ``tell`` (the update alone: ask and the task's rewards are not timed)."""
+    total, repeat = 0.0, 5 if fine else 40
+    for k in range(repeat + 1):
+        if fine:  # the next multiple of fine_tune_every: every component is updated
+            learner.iteration = 50 * (learner.iteration // 50 + 1)
+        c, t = learner.ask(rng)
+        r = task.evaluate(c, t)
+        start = time.process_time()
+        learner.tell(c, t, r)
+        if k:  # the first call warms up
+            total += time.process_time() - start
+    return 1000 * total / repeat
+
+
+def _svsl_times(task: PlanarObstacle, K: int, rng: np.random.Generator) -> dict[str, float]:
+    """ms of SVSL's steps and iterations with K components whose buffers are full (class docs)."""
     learner = SVSL(
         task.initial_local_experts(K, rng),
         n_additions=0,
         iterations_per_component=10**6,
         weight_iterations=2,
     )
-    contexts, thetas = learner.ask(rng)  # iteration 0 fine-tunes: every buffer is filled
-    learner.tell(contexts, thetas, task.evaluate(contexts, thetas))
+    c, t = learner.ask(rng)  # iteration 0 fine-tunes: every buffer is filled
+    learner.tell(c, t, task.evaluate(c, t))
+    c, t = learner.ask(rng)  # a second draw: every buffer holds two versions
+    learner.tell(c, t, task.evaluate(c, t))
+    policy, trained = learner.policy, np.ones(K, dtype=bool)
+    importance = [learner.importance(o) for o in range(K)]
+    densities = learner._densities(policy, trained)
+    mean, cov, context, _ = learner._context_steps(policy, trained, densities, importance)
+    n_new = sample_sizes(task.dim_context, task.dim_theta, learner.params)[1]
+    version = ComponentVersion.of(policy, 0)
+    buffer = learner._buffers[0]
+
+    def reuse() -> None:  # the bookkeeping of one iteration of one component, on a copy
+        copy = dataclasses.replace(buffer)
+        copy.push(c[:n_new], t[:n_new], np.zeros(n_new), learner.n_buffer, version)
+        copy.importance()
+
+    out = {
+        "reuse": _time(reuse, 50),
+        "context": _time(lambda: learner._context_steps(policy, trained, densities, importance), 10)
+        / K,
+        "expert": _time(
+            lambda: learner._expert_steps(
+                policy, trained, densities, (mean, cov, context["context_failed"]), importance
+            ),
+            10,
+        )
+        / K,
+    }
     learner._newest = np.array([K - 1])  # as after an addition: the last component trains alone
-
-    def iteration(fine_tune: bool) -> None:
-        if fine_tune:
-            learner.iteration = 50 * (learner.iteration // 50 + 1)
-        c, t = learner.ask(rng)
-        learner.tell(c, t, task.evaluate(c, t))
-
-    single = _time(lambda: iteration(False), 40)
-    fine = _time(lambda: iteration(True), 5)
+    out["newest"] = _tell_time(learner, task, rng, fine=False)
+    out["fine"] = _tell_time(learner, task, rng, fine=True)
     learner.iteration = learner.n_component_iterations  # the weight phase: fresh buffers
     c, t = learner.ask(rng)
     learner.tell(c, t, task.evaluate(c, t))
-    weight = _time(learner._weight_step, 20)
-    return single, fine, weight
+    out["weight"] = _time(learner._weight_step, 20)
+    return out
 
 
 def _ladips_time(task: PlanarObstacle, K: int, n: int, rng: np.random.Generator) -> float:
-    """ms of a LaDiPS update (K components, n samples) on the same task."""
+    """ms of a LaDiPS update (K components, n samples of the task) from the same batch."""
     policy = task.initial_policy(K, rng)
     x = task.sample_contexts(n, rng)
     th, _ = policy.sample(x, rng)
-    r = task.evaluate(x, th)
-    return _time(lambda: LaDiPS(policy, xi=0.5, epsilon=0.5).tell(x, th, r), 5)
+    learner = LaDiPS(policy, xi=0.5, epsilon=0.5)
+    batch = Batch(x, th, task.evaluate(x, th), np.ones(n))
+    with threadpool_limits(1, user_api="blas"):
+        return _time(lambda: learner.update(batch), 5)
 
 
 def update_times(seed: int = 0) -> None:
-    """ms per SVSL iteration (ask, the task's rewards, tell) with one component trained, with all
-    K (fine-tuning), per weight step, and per LaDiPS ``tell`` on the same data (process time)."""
+    """ms (process time) per SVSL step and iteration beside a LaDiPS update of the same size.
+
+    Columns: the reuse bookkeeping of one component's iteration (its version, the pushed samples'
+    densities, the balance-heuristic weights); one component's context step and expert
+    step (with its auxiliaries); the ``tell`` of an iteration of the components phase that updates
+    the newest component only and of one that fine-tunes all K; a weight step of the weights
+    phase; a LaDiPS update with K components on the N_buf K samples of a fine-tuning iteration.
+    """
     task = PlanarObstacle()
+    n_buffer = SVSL(
+        task.initial_local_experts(1, np.random.default_rng(seed)), n_additions=0
+    ).n_buffer
     print(
-        " K  SVSL iteration (newest)  SVSL fine-tuning (all K)  SVSL weight step  "
-        "LaDiPS update (N_buf K samples)   [ms, process time]"
+        f"ms per operation, process time; N_buf = {n_buffer} samples per component\n"
+        " K |   reuse  context step  expert step | components phase: newest  all K (fine-tune)"
+        " | weights phase: step | LaDiPS update (N_buf K samples)"
     )
     for K in (1, 5, 10, 20):
         rng = np.random.default_rng(seed)
-        single, fine, weight = _svsl_times(task, K, rng)
-        n_buffer = SVSL(task.initial_local_experts(1, rng), n_additions=0).n_buffer
+        ms = _svsl_times(task, K, rng)
         ladips_ms = _ladips_time(task, K, n_buffer * K, rng)
-        print(f"{K:2d} {single:24.2f} {fine:25.2f} {weight:17.2f} {ladips_ms:32.2f}")
+        print(
+            f"{K:2d} | {ms['reuse']:7.3f} {ms['context']:13.3f} {ms['expert']:12.3f} | "
+            f"{ms['newest']:24.2f} {ms['fine']:18.2f} | {ms['weight']:19.2f} | {ladips_ms:31.2f}"
+        )
 
 
 def main() -> None:

@@ -59,6 +59,13 @@ def _npz(folder: Path, index: int) -> bytes:
     return (trial_folder(folder, index) / "result.npz").read_bytes()
 
 
+def _trial_record(folder: Path, index: int) -> dict:
+    """A trial's result.json but for its wall times."""
+    record = read_json(trial_folder(folder, index) / "result.json")
+    del record["wall_time"]
+    return record
+
+
 def test_local_pool_and_two_node_cluster_give_byte_identical_results(cluster, tmp_path):
     config = _config()
     local = run_experiment(config, tmp_path / "local", workers=2, progress=False)
@@ -86,6 +93,11 @@ def test_svsl_on_the_cluster_gives_the_local_result_files(cluster, tmp_path):
     assert local.completed == remote.completed == [0, 1]
     for index in (0, 1):
         assert _npz(tmp_path / "local", index) == _npz(tmp_path / "ray", index)
+        assert _trial_record(tmp_path / "local", index) == _trial_record(tmp_path / "ray", index)
+    # the run's record (configuration, trial hash, versions) too: the backend is not in it
+    assert (tmp_path / "ray" / "run.json").read_bytes() == (
+        tmp_path / "local" / "run.json"
+    ).read_bytes()
 
 
 def _sweep(**base):

@@ -239,22 +239,54 @@ def _tiny_comparison(name, out):
 def test_a_tiny_svsl_obstacle_comparison_writes_its_table_and_figures(
     tiny_obstacle_comparison, tmp_path
 ):
-    """With its 28 figures (12 s); the default suite's short form skips the figures."""
+    """With all its figures (6 curves as mean and IQM, PNG and SVG, and the task's 2 pictures: 26
+    files, 6 to 20 s); the default suite's short form,
+    test_a_tiny_svsl_obstacle_comparison_writes_its_table_and_some_figures, draws 2 of the curves."""
     result = _tiny_comparison(tiny_obstacle_comparison, tmp_path)
     _check_tiny_comparison(result)
     names = {p.name for p in result.figures}
     assert {"test_success.png", "test_reward.svg", "tell_K.png", "test_success_iqm.png"} <= names
+    _check_images(result.figures)
 
 
-def test_a_tiny_svsl_obstacle_comparison_writes_its_table(
+def test_a_tiny_svsl_obstacle_comparison_writes_its_table_and_some_figures(
     tiny_obstacle_comparison, tmp_path, monkeypatch
 ):
-    import importlib
+    """The real figures of two curves (of the 6 the runs have): the success rate, drawn for both
+    runs, and K, which only SVSL records; each as mean and IQM, PNG and SVG, and the task's
+    picture of each run's final policy (3 to 8 s: each curve costs 1 to 2 s)."""
+    import ladips.experiments.plots as plots
 
-    module = importlib.import_module("ladips.experiments.reproduce")  # the function shadows it
-    monkeypatch.setattr(module, "plot_runs", lambda runs, out, statistics: [])
+    curves = {key: plots.CURVES[key] for key in ("test_success", "tell_K")}
+    monkeypatch.setattr(plots, "CURVES", curves)
     result = _tiny_comparison(tiny_obstacle_comparison, tmp_path)
     _check_tiny_comparison(result)
+    stems = [f"{key}{suffix}" for suffix in ("", "_iqm") for key in curves]
+    expected = [f"{stem}.{fmt}" for stem in stems for fmt in ("png", "svg")]
+    expected += ["svsl_obstacle.png", "hireps_obstacle.png"]
+    assert [p.name for p in result.figures] == expected
+    assert all(p.parent == tmp_path / "figures" for p in result.figures)
+    _check_images(result.figures)
+
+
+def _check_images(paths):
+    """Each PNG an image of at least 300 × 300 pixels on which something was drawn in colour (the
+    curves, the task's scene: an empty figure with axes and labels has only greys), each SVG an
+    SVG document."""
+    import numpy as np
+    from matplotlib.image import imread
+
+    for path in paths:
+        assert path.is_file(), path
+        if path.suffix == ".png":
+            image = imread(path)
+            assert image.ndim == 3 and min(image.shape[:2]) >= 300, (path.name, image.shape)
+            rgb = image[..., :3]
+            coloured = int(np.sum(rgb.max(axis=2) - rgb.min(axis=2) > 0.2))
+            assert coloured >= 500, (path.name, coloured)  # 2,000 to 7,000 here
+        else:
+            text = path.read_text()
+            assert text.startswith("<?xml") and text.rstrip().endswith("</svg>"), path.name
 
 
 def _check_tiny_comparison(result):

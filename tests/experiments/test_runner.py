@@ -154,19 +154,43 @@ def test_a_trial_running_in_a_live_process_is_not_taken_over(toy_config, tmp_pat
 
 
 SVSL_RUN = ["obstacle", "--algo", "svsl", "--n-additions", "2", "--iterations-per-component", "20"]
-SVSL_RUN += ["--weight-iterations", "5"]
-"""`ladips run` arguments of a small SVSL experiment: 3 × 20 + 5 = 65 iterations."""
+SVSL_RUN += ["--weight-iterations", "5", "--eval-every", "5"]
+"""`ladips run` arguments of a small SVSL experiment: 3 × 20 + 5 = 65 iterations, checkpointed
+every 5 (SVSL's default eval_every, 250, would checkpoint only the last)."""
+
+SVSL_TINY_RUN = ["obstacle", "--algo", "svsl", "--n-additions", "2", "--iterations-per-component"]
+SVSL_TINY_RUN += ["5", "--weight-iterations", "3", "--eval-every", "4", "--eval-samples", "3"]
+"""`ladips run` arguments of SVSL's tiny schedule (conftest.SVSL_TINY): 3 phases of 5 iterations,
+K = 1, 2, 3, and 3 weight steps, 18 iterations of 4 ms, checkpointed at 4, 8, 12, 16 and 18."""
+
+_HELD = """
+import sys, time
+import ladips.experiments.runner as runner
+from ladips.cli.main import main
+step = runner.step
+def held(state, task, *timing):
+    if state.iteration == {hold}:
+        time.sleep(300)
+    return step(state, task, *timing)
+runner.step = held
+sys.exit(main(sys.argv[1:]))
+"""
+"""`ladips run` whose trials wait (until killed) before their iteration ``hold`` + 1 (with
+``--workers 1``, where the trial runs in this process): a run too fast to be stopped at a chosen
+iteration by watching its checkpoints (SVSL's tiny schedule: 18 iterations in 0.1 s) stops there,
+and cannot end before the signal arrives however loaded the machine is."""
 
 
-def _cli(out, *, iterations, trials, workers, run=None):
+def _cli(out, *, iterations, trials, workers, run=None, hold=None):
     """`ladips run` of a small quadratic experiment (or of the task and learner ``run``, whose
-    length is ``iterations``) into ``out``."""
+    length is ``iterations``) into ``out``; with ``hold``, its trials wait after iteration ``hold``
+    (:data:`_HELD`)."""
     if run is None:
         run = ["quadratic", "--iterations", str(iterations), "--samples", "40", "--components", "2"]
+    start = ["-m", "ladips"] if hold is None else ["-c", _HELD.format(hold=int(hold))]
     return [
         sys.executable,
-        "-m",
-        "ladips",
+        *start,
         "run",
         *run,
         "--trials",
@@ -204,12 +228,12 @@ def _gone(pid):
         return False
 
 
-def _signal_run(out, sig, iterations, trials, workers, at_iteration, run=None):
-    """Start ``ladips run``, send ``sig`` to its main process once every trial has checkpointed
-    ``at_iteration``, and require it to stop within 10 s; return the process, its stderr and the
-    pids of its trials' processes."""
+def _signal_run(out, sig, iterations, trials, workers, at_iteration, run=None, hold=None):
+    """Start ``ladips run`` (with ``hold``: :data:`_HELD`), send ``sig`` to its main process once
+    every trial has checkpointed ``at_iteration``, and require it to stop within 10 s; return the
+    process, its stderr and the pids of its trials' processes."""
     proc = subprocess.Popen(
-        _cli(out, iterations=iterations, trials=trials, workers=workers, run=run),
+        _cli(out, iterations=iterations, trials=trials, workers=workers, run=run, hold=hold),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -229,35 +253,49 @@ def _signal_run(out, sig, iterations, trials, workers, at_iteration, run=None):
     return proc, err, pids
 
 
-def _interrupt_and_resume(tmp_path, sig, *, workers, trials, seed, iterations=150, run=None):
-    """Stop a run with ``sig`` (sent to its main process only) at a random iteration (seeded, 3 to
-    19), check that its trial processes ended, resume it, and check that the result files are
-    byte-identical to an uninterrupted run's. Returns the interrupted run's stderr and the statuses
-    of its trials.
+def _trial_record(folder):
+    """A trial's result.json but for its wall times."""
+    record = json.loads((folder / "result.json").read_text())
+    del record["wall_time"]
+    return record
+
+
+def _interrupt_and_resume(
+    tmp_path, sig, *, workers, trials, seed, iterations=150, run=None, target=None, hold=None
+):
+    """Stop a run with ``sig`` (sent to its main process only) once its checkpoints reach
+    ``target`` (default: a random iteration, seeded, 3 to 19), check that its trial processes
+    ended, resume it, and check that the result files are identical to an uninterrupted run's
+    (result.npz byte for byte, result.json but for the wall times). Returns the interrupted run's
+    stderr and the statuses of its trials.
 
     The quadratic run has 150 iterations (about 4 s) so that it cannot finish between the checkpoint
     the test sees and the signal's arrival on a loaded machine: with 60 iterations a trial of the
-    CI's parallel suite once ran from iteration 15 to its end in that gap."""
+    CI's parallel suite once ran from iteration 15 to its end in that gap. A shorter run is held
+    after iteration ``hold`` (:data:`_HELD`; ``target`` ≤ ``hold``) instead, so that the signal
+    arrives between the two."""
     out = tmp_path / "interrupted"
-    target = int(np.random.default_rng(seed).integers(3, min(20, iterations // 3)))
-    _, err, pids = _signal_run(out, sig, iterations, trials, workers, target, run)
+    if target is None:
+        target = int(np.random.default_rng(seed).integers(3, min(20, iterations // 3)))
+    last = iterations - 1 if hold is None else hold
+    _, err, pids = _signal_run(out, sig, iterations, trials, workers, target, run, hold)
     deadline = time.monotonic() + 10
     while not all(_gone(pid) for pid in pids) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert all(_gone(pid) for pid in pids), "a trial's process outlived the run"
     statuses = [read_status(trial_folder(out, i)) for i in range(trials)]
     stopped = [checkpointed_iteration(out, i) for i in range(trials)]
-    assert all(target <= n < iterations for n in stopped), (target, stopped)
+    assert all(target <= n <= last for n in stopped), (target, last, stopped)
     config = config_of(out)
     # resumed in this process (faster than another `ladips run`; the same code)
     rerun = run_experiment(config.replace(workers=1), out, progress=False)
     assert rerun.completed == list(range(trials)) and not rerun.failed
     for index in range(trials):
         execute_trial(config, index, tmp_path / "straight")
-        a = trial_folder(tmp_path / "straight", index) / "result.npz"
-        b = trial_folder(out, index) / "result.npz"
-        assert a.read_bytes() == b.read_bytes()
-        assert (trial_folder(out, index) / "result.json").exists()
+        a = trial_folder(tmp_path / "straight", index)
+        b = trial_folder(out, index)
+        assert (a / "result.npz").read_bytes() == (b / "result.npz").read_bytes()
+        assert _trial_record(a) == _trial_record(b)
     with np.load(trial_folder(out, 0) / "result.npz") as data:
         assert data["mean_reward"].shape == (iterations,)
     return err, statuses
@@ -270,11 +308,35 @@ def test_sigkill_then_resume_gives_the_same_result_files(tmp_path):
 
 @pytest.mark.slow
 def test_a_svsl_run_killed_with_sigkill_resumes_to_the_same_result_files(tmp_path):
-    """Issue 17: kill and resume of an SVSL run (K grows, batches vary) give identical files; 10 s,
-    the default suite's short form is test_an_interrupted_svsl_trial_resumes_to_identical_files."""
-    _interrupt_and_resume(
-        tmp_path, signal.SIGKILL, workers=1, trials=1, seed=6, iterations=65, run=SVSL_RUN
+    """Issue 17: kill and resume of an SVSL run (K grows, batches vary) give identical files; killed
+    at a random moment after its checkpoint of iteration 10 (held before its last iteration, so
+    that it cannot end first); 3 s. The default suite's short form is
+    test_a_tiny_svsl_run_killed_with_sigkill_resumes_to_the_same_result_files."""
+    _, statuses = _interrupt_and_resume(
+        tmp_path, signal.SIGKILL, workers=1, trials=1, seed=6, iterations=65, run=SVSL_RUN, hold=64
     )
+    assert statuses[0]["state"] == "running"  # killed: no chance to mark itself
+
+
+@pytest.mark.parametrize("hold", [10, 17], ids=["K=2,mid-phase", "weight-phase"])
+def test_a_tiny_svsl_run_killed_with_sigkill_resumes_to_the_same_result_files(tmp_path, hold):
+    """SVSL's tiny schedule killed with SIGKILL after iteration ``hold`` (held there, :data:`_HELD`):
+    after 10 iterations its checkpoint is that of iteration 8, with K = 2, and the rerun repeats
+    iterations 9 and 10 and then adds the third component; after 17, that of 16, in the weight
+    phase. The rerun's files are those of an uninterrupted run."""
+    target = 4 * (hold // 4)  # the checkpoint before the hold (eval_every = 4)
+    _, statuses = _interrupt_and_resume(
+        tmp_path,
+        signal.SIGKILL,
+        workers=1,
+        trials=1,
+        seed=0,
+        iterations=18,
+        run=SVSL_TINY_RUN,
+        target=target,
+        hold=hold,
+    )
+    assert statuses[0]["state"] == "running"  # killed: no chance to mark itself
 
 
 def test_sigkill_of_the_main_process_ends_its_workers_and_resumes(tmp_path):

@@ -74,9 +74,9 @@ def test_nonfinite_rewards_can_be_dropped():
     x = rng.uniform(-1, 1, (100, 1))
     t = learner.ask(x, rng)
     r = -np.sum(t**2, axis=1)
-    r[[3, 7]] = np.nan
+    r[[3, 7, 9]] = np.nan, np.inf, -np.inf  # infinities are dropped too, not "out of range"
     metrics = learner.tell(x, t, r)
-    assert metrics["dropped"] == 2 and metrics["n_samples"] == 98
+    assert metrics["dropped"] == 3 and metrics["n_samples"] == 97
 
 
 def test_optimize_callback_can_stop():

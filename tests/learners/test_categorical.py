@@ -47,3 +47,19 @@ def test_a_loose_kl_bound_moves_the_weights_toward_the_best_component():
     p = np.exp(log_p)
     assert p[0] > p[1] > p[2]
     assert p @ (log_p - log_q) == pytest.approx(0.5, rel=1e-2)
+
+
+@pytest.mark.parametrize("scale", [1e-30, 1e-6, 1e6, 1e20, 1e60])
+def test_the_step_is_the_same_at_any_reward_scale(scale):
+    """max Σ π r + b H has the same maximiser for (s r + a, s b): the step on rewards of any
+    magnitude (with the bonus in the same units) moves the weights as on unit-scale rewards."""
+    rng = np.random.default_rng(3)
+    log_q = np.log(rng.dirichlet(np.ones(5)))
+    r = rng.standard_normal(5)
+    h_q = -(np.exp(log_q) @ log_q)
+    kwargs = dict(kl_bound=0.01, entropy_bound=0.99 * h_q, tol=TOL)
+    unit = categorical_step(log_q, r, bonus=0.3, **kwargs)
+    scaled = categorical_step(log_q, scale * r - 7.0 * scale, bonus=0.3 * scale, **kwargs)
+    assert unit is not None and scaled is not None
+    np.testing.assert_allclose(scaled, unit, rtol=1e-6, atol=1e-9)
+    assert np.exp(unit) @ (unit - log_q) == pytest.approx(0.01, rel=1e-2)  # the bound is active

@@ -77,7 +77,10 @@ def check_step(learner, old, metrics):
     for o in range(old.n_components):
         contexts, _, _ = learner.buffer(o)
         psi = np.concatenate([contexts, np.ones((len(contexts), 1))], axis=1)
-        kl = gaussian_kl(psi @ new.A[o].T, new.cov[o], psi @ old.A[o].T, old.cov[o]).mean()
+        # the expected KL over the buffer with the weights the step learned from (§11.7)
+        c = learner.importance(o)
+        kls = gaussian_kl(psi @ new.A[o].T, new.cov[o], psi @ old.A[o].T, old.cov[o])
+        kl = float(c @ kls / c.sum()) if len(c) else 0.0
         assert metrics["kl"][o] == pytest.approx(kl, rel=1e-6, abs=1e-10)
         if metrics["updated"][o]:
             assert kl <= p.expert_kl * (1 + TOL)
@@ -93,6 +96,13 @@ def check_step(learner, old, metrics):
             old.context_cov[o],
         )[0]
         assert ckl <= p.context_kl * (1 + TOL) + 1e-12
+        if metrics["context_clipped"][o]:  # eigenvalues in [σ_min², σ_max²] (§11.4)
+            assert metrics["trained"][o] and not metrics["context_failed"][o]
+            lam = np.linalg.eigvalsh(new.context_cov[o])
+            low, high = p.context_std_min**2, p.context_std_max**2
+            rounding = 1e-12 * lam.max()  # eigvalsh's, of the clipped matrix
+            assert lam.min() >= low * (1 - 1e-9) - rounding, (lam, low)
+            assert lam.max() <= high * (1 + 1e-9) + rounding, (lam, high)
         if metrics["trained"][o] and not metrics["context_failed"][o]:
             h_old = entropy(old.context_cov[o])
             assert entropy(new.context_cov[o]) >= floor + keep * (h_old - floor) - TOL
@@ -121,26 +131,33 @@ def check_step(learner, old, metrics):
     K=st.integers(1, 3),
     dc=st.integers(1, 2),
     bounds=st.sampled_from(
-        # (ε_θ, ε_c, ε_o, γ, γ_o, α, β): the authors' and tighter / looser ones
+        # (ε_θ, ε_c, ε_o, γ, γ_o, α, β, σ_min): the authors' and tighter / looser ones; the looser
+        # ε_c lets the clipping to [σ_min², σ_max²] (σ_max = 0.5) act at both ends
         [
-            (0.01, 0.001, 0.01, 0.99, 0.99, 1e-4, 1.0),
-            (0.1, 0.05, 0.2, 0.9, 0.5, 0.0, 0.0),
-            (1e-3, 1e-4, 1e-3, 0.999, 0.999, 0.5, 2.0),
+            (0.01, 0.001, 0.01, 0.99, 0.99, 1e-4, 1.0, 5e-5),
+            (0.1, 0.05, 0.2, 0.9, 0.5, 0.0, 0.0, 0.3),
+            (1e-3, 1e-4, 1e-3, 0.999, 0.999, 0.5, 2.0, 5e-5),
         ]
     ),
     start_candidates=st.sampled_from([0, 20]),
+    # in 3 of 5 examples a twin with remove_threshold > 0 above the `removed` lightest weights
+    removed=st.sampled_from([None, None, 1, 2, "all"]),
 )
-def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc, bounds, start_candidates):
+def test_every_step_respects_its_bounds(
+    seed, kind, log_scale, K, dc, bounds, start_candidates, removed
+):
     rng = np.random.default_rng(seed)
     policy = random_model(rng, K=K, d=3, dc=dc)
-    eps_theta, eps_c, eps_o, keep, keep_o, alpha, beta = bounds
-    learner = SVSL(
-        policy,
+    eps_theta, eps_c, eps_o, keep, keep_o, alpha, beta, std_min = bounds
+    start = start_for(policy, bounds=1.0)
+    assert start.n_groups == 1  # a start of several groups needs remove_threshold = 0
+    options = dict(
         n_additions=1,
         iterations_per_component=3,
         fine_tune_every=2,
         weight_iterations=2,
-        start=start_for(policy, bounds=1.0),
+        start=start,
+        context_std_min=std_min,
         context_std_max=0.5,  # the clipping, and its check, come into play
         expert_kl=eps_theta,
         context_kl=eps_c,
@@ -150,8 +167,10 @@ def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc, bounds, st
         alpha=alpha,
         beta=beta,
         start_candidates=start_candidates,
-        remove_threshold=0.0,  # the last step's removal would renumber the components
     )
+    # the last step's removal would renumber the components: the bounds are checked without it
+    learner = SVSL(policy, remove_threshold=0.0, **options)
+    replay, models = pickle.dumps(rng), []
     while not learner.done:
         contexts, thetas = learner.ask(rng)
         before = learner.policy  # after this iteration's addition, if any
@@ -159,6 +178,42 @@ def test_every_step_respects_its_bounds(seed, kind, log_scale, K, dc, bounds, st
             contexts, thetas, rewards_of(kind, contexts, thetas, 10.0**log_scale)
         )
         check_step(learner, before, metrics)
+        models.append(learner.policy)
+    if removed is None:
+        return
+    # the removal, on a twin asked and told the same: a threshold drawn from a range would seldom
+    # remove anything (the final weights range from 1e-4 to 0.93), so it is put halfway between
+    # the `removed` lightest of the final weights and the others (ties apart), else above them all
+    w = learner.policy.weights
+    order = np.sort(w)
+    gaps = np.flatnonzero(np.diff(order) > 1e-6 * order[1:])
+    if removed != "all" and removed <= len(gaps):
+        threshold = 0.5 * (order[gaps[removed - 1]] + order[gaps[removed - 1] + 1])
+    else:
+        threshold = 0.5 * (order[-1] + 1.0)
+    pruned = SVSL(policy, remove_threshold=threshold, **options)
+    rng = pickle.loads(replay)
+    for model in models:
+        contexts, thetas = pruned.ask(rng)
+        pruned_metrics = pruned.tell(
+            contexts, thetas, rewards_of(kind, contexts, thetas, 10.0**log_scale)
+        )
+        assert pruned.done or pruned.policy.equals(model)  # the same until the end
+    # at the end, the components of weight ≤ the threshold are removed (none if that is all of
+    # them), the others kept as they are with their weights renormalised
+    assert pruned.done
+    final = pruned.policy
+    kept = np.flatnonzero(w > threshold)
+    kept = kept if len(kept) else np.arange(len(w))
+    assert pruned_metrics["removed"] == len(w) - len(kept)
+    assert pruned_metrics["K"] == final.n_components == len(kept)
+    for name in ("A", "cov", "context_mean", "context_cov"):
+        np.testing.assert_array_equal(getattr(final, name), getattr(learner.policy, name)[kept])
+    np.testing.assert_allclose(final.weights, w[kept] / w[kept].sum(), rtol=1e-12)
+    assert final.weights.sum() == pytest.approx(1.0, abs=1e-12)
+    assert set(pruned_metrics) == set(metrics)
+    others = {key: value for key, value in pruned_metrics.items() if key not in ("removed", "K")}
+    np.testing.assert_equal(others, {key: metrics[key] for key in others})
 
 
 # ----------------------------------------------------------------------------- the schedule
@@ -445,6 +500,147 @@ def test_non_finite_rewards_can_be_dropped():
     metrics = learner.tell(contexts, thetas, rewards)
     assert metrics["dropped"] == 5 and learner.buffer(0)[2].shape == (len(rewards) - 5,)
     assert metrics["updated"].all()
+
+
+def _run(learner, rng, reward=lambda c, t: -np.sum(t**2, axis=1), iterations=None):
+    history = []
+    while not learner.done and (iterations is None or len(history) < iterations):
+        contexts, thetas = learner.ask(rng)
+        history.append(learner.tell(contexts, thetas, reward(contexts, thetas)))
+    return history
+
+
+def test_a_failed_expert_step_takes_back_its_components_context_step(monkeypatch):
+    """A component is updated as a whole (docs/algorithms.md §8.3): when only its expert step
+    fails, it keeps its old context distribution too and is reported failed; the other component
+    is updated; the gating metrics are those of the returned model."""
+    import ladips.learners.svsl as svsl
+
+    real = svsl.more_step
+
+    def expert_of_component_0_fails(mean_map, *args, **kwargs):
+        if mean_map.shape[1] > 1 and np.array_equal(mean_map, state["A0"]):
+            return None  # the expert step (ψ = (c, 1)) of component 0
+        return real(mean_map, *args, **kwargs)
+
+    rng = np.random.default_rng(7)
+    policy = random_model(rng, K=2, d=3, dc=1)
+    state = {"A0": policy.A[0]}
+    monkeypatch.setattr(svsl, "more_step", expert_of_component_0_fails)
+    learner = SVSL(policy, n_additions=0, iterations_per_component=3, weight_iterations=0)
+    (metrics,) = _run(learner, rng, iterations=1)
+    new = learner.policy
+    check_core_metrics(metrics, 2)
+    assert metrics["failed"].tolist() == [True, False]
+    assert metrics["updated"].tolist() == [False, True]
+    assert not metrics["context_failed"].any()
+    np.testing.assert_array_equal(new.context_mean[0], policy.context_mean[0])
+    np.testing.assert_array_equal(new.context_cov[0], policy.context_cov[0])
+    np.testing.assert_array_equal(new.A[0], policy.A[0])
+    assert not np.array_equal(new.context_mean[1], policy.context_mean[1])
+    assert metrics["context_kl"][0] == 0.0 and metrics["context_kl"][1] > 0
+    c = np.concatenate([learner.buffer(o)[0] for o in range(2)])
+    log_p, log_q = new.gating_log_probs(c), policy.gating_log_probs(c)
+    kl = np.mean(np.sum(np.exp(log_p) * (log_p - log_q), axis=1))
+    assert metrics["gating_kl"] == pytest.approx(kl, rel=1e-9, abs=1e-15)
+
+
+def test_a_failed_context_step_skips_the_expert_step(monkeypatch):
+    import ladips.learners.svsl as svsl
+
+    real, calls = svsl.more_step, []
+
+    def context_steps_fail(mean_map, *args, **kwargs):
+        calls.append(mean_map.shape[1])
+        return None if mean_map.shape[1] == 1 else real(mean_map, *args, **kwargs)
+
+    monkeypatch.setattr(svsl, "more_step", context_steps_fail)
+    rng = np.random.default_rng(8)
+    policy = random_model(rng, K=2, d=3, dc=1)
+    learner = SVSL(policy, n_additions=0, iterations_per_component=2, weight_iterations=0)
+    (metrics,) = _run(learner, rng, iterations=1)
+    assert calls == [1, 1]  # two context steps, no expert step
+    assert metrics["failed"].all() and metrics["context_failed"].all()
+    assert learner.policy.equals(policy)
+
+
+def test_starved_components_keep_their_parameters_and_warn_once():
+    """With min_ess above the buffer's ESS every trained component is starved: nothing moves, and
+    after STARVATION_PATIENCE iterations a StarvationWarning is raised once."""
+    from ladips.learners import StarvationWarning
+
+    rng = np.random.default_rng(9)
+    policy = random_model(rng, K=2, d=3, dc=1)
+    learner = SVSL(
+        policy, n_additions=0, iterations_per_component=8, weight_iterations=0, min_ess=1e6
+    )
+    with pytest.warns(StarvationWarning, match="SVSL: every component") as caught:
+        history = _run(learner, rng)
+    assert len([w for w in caught if issubclass(w.category, StarvationWarning)]) == 1
+    for metrics in history:
+        check_core_metrics(metrics, 2)
+        assert metrics["starved"].all() and not metrics["failed"].any()
+        assert not metrics["updated"].any()
+    assert learner.policy.equals(policy)
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-120, 1e120])
+def test_rewards_too_large_or_too_small_to_standardise_are_refused(scale):
+    rng = np.random.default_rng(10)
+    learner = SVSL(random_model(rng, K=1), n_additions=0)
+    contexts, thetas = learner.ask(rng)
+    with pytest.raises(ValueError, match="rewards must have magnitudes"):
+        learner.tell(contexts, thetas, -scale * (1 + np.sum(thetas**2, axis=1)))
+
+
+def test_the_weight_step_learns_from_rewards_of_magnitude_1e20():
+    """The weight step's dual is solved on standardised targets (docs/algorithms.md §11.5): with
+    rewards and α, β scaled by 1e20 it moves π(o) as at unit scale."""
+    runs = []
+    for scale in (1.0, 1e20):
+        rng = np.random.default_rng(11)
+        learner = SVSL(
+            random_model(rng, K=3),
+            n_additions=0,
+            iterations_per_component=2,
+            weight_iterations=3,
+            alpha=1e-4 * scale,
+            beta=0.5 * scale,
+        )
+        history = _run(
+            learner, rng, reward=lambda c, t, s=scale: -s * np.sum((t - c[:, :1]) ** 2, 1)
+        )
+        assert not any(m["gating_failed"] for m in history[2:])
+        runs.append(learner.policy.log_weights)
+    assert np.abs(runs[0] - np.log(1 / 3)).max() > 1e-3  # the weights moved
+    np.testing.assert_allclose(runs[1], runs[0], rtol=1e-5, atol=1e-8)
+
+
+def test_reused_samples_carry_balance_heuristic_weights_and_uniform_ones_without():
+    """After a few steps the buffer holds samples of two versions of the component: their
+    weights are not all one (and their ESS is the reported ess); balance_reuse = 0 keeps ones."""
+    weights = {}
+    for reuse in (1, 0):
+        rng = np.random.default_rng(12)
+        learner = SVSL(
+            random_model(rng, K=1, d=3, dc=1),
+            n_additions=0,
+            iterations_per_component=4,
+            weight_iterations=0,
+            balance_reuse=reuse,
+            expert_kl=0.1,
+            context_kl=0.05,
+        )
+        history = _run(
+            learner, rng, reward=lambda c, t: -np.sum((t - c) ** 2, axis=1), iterations=3
+        )
+        c = learner.importance(0)
+        weights[reuse] = c
+        assert c.shape == (learner.buffer(0)[2].shape[0],) and c.mean() == pytest.approx(1.0)
+        ess = c.sum() ** 2 / (c @ c)
+        assert history[-1]["ess"][0] == pytest.approx(ess)
+    assert np.std(weights[1]) > 0.01 and history[-1]["ess"][0] == len(weights[0])
+    np.testing.assert_array_equal(weights[0], np.ones_like(weights[0]))
 
 
 # ----------------------------------------------------------------------------- learning

@@ -71,8 +71,10 @@ __all__ = [
     "StarvationWarning",
     "check_core_metrics",
     "check_max_samples",
+    "check_reward_scale",
     "chooses_contexts",
     "core_metrics",
+    "watch_starvation",
 ]
 
 _BLAS = ThreadpoolController()
@@ -105,6 +107,40 @@ class StarvationWarning(UserWarning):
 
 class InfeasibleGatingWarning(UserWarning):
     """The gating's entropy bound α was out of reach of a step inside its KL bound ε."""
+
+
+def check_reward_scale(rewards: np.ndarray) -> None:
+    """Raise ``ValueError`` for rewards whose standardisation would overflow or underflow: a
+    magnitude above 1e100, or a largest magnitude below 1e-100 unless all are zero (non-finite
+    rewards ignored: ``nonfinite`` decides about them)."""
+    top = np.max(np.abs(rewards), initial=0.0, where=np.isfinite(rewards))
+    if top > _MAX_REWARD or 0.0 < top < _MIN_REWARD:
+        raise ValueError(
+            f"rewards must have magnitudes below {_MAX_REWARD:g} and, unless all zero, a "
+            f"largest magnitude above {_MIN_REWARD:g} (got {top:.3g}: their standardisation "
+            "would overflow or underflow); rescale them (LaDiPS, HiREPS and MORE are invariant to "
+            "the reward scale; SVSL's α and β are in reward units)"
+        )
+
+
+def watch_starvation(
+    count: int, metrics: dict[str, Any], name: str, patience: int, stacklevel: int = 4
+) -> int:
+    """Updates in a row with every component starved, after the update of ``metrics``; warns
+    (:class:`StarvationWarning`, naming the learner ``name``) when the count reaches ``patience``
+    (``stacklevel`` as :func:`warnings.warn`'s, counted from this function)."""
+    starved = np.asarray(metrics.get("starved", False), dtype=bool)
+    count = count + 1 if starved.size and starved.all() else 0
+    if count == patience:
+        warnings.warn(
+            f"{name}: every component has been starved for {patience} updates in a row "
+            f"(ESS {np.round(metrics['ess'], 1)}, {metrics['n_samples']} samples): the policy "
+            "only moves through its gating. Remedies: more rollouts per iteration, sample reuse "
+            "(max_samples='auto' or a number), fewer components, or a lower min_ess.",
+            StarvationWarning,
+            stacklevel=stacklevel,
+        )
+    return count
 
 
 def core_metrics(
@@ -465,14 +501,7 @@ class Learner:
             components = np.full(n, -1, dtype=np.intp)
         else:
             components = policy.check_components(components, n)
-        top = np.nanmax(np.abs(rewards), initial=0.0)
-        if top > _MAX_REWARD or 0.0 < top < _MIN_REWARD:
-            raise ValueError(
-                f"rewards must have magnitudes below {_MAX_REWARD:g} and, unless all zero, a "
-                f"largest magnitude above {_MIN_REWARD:g} (got {top:.3g}: their standardisation "
-                "would overflow or underflow); rescale them — every learner is invariant to the "
-                "reward scale"
-            )
+        check_reward_scale(rewards)
         keep = np.isfinite(rewards)
         dropped = int(n - keep.sum())
         contexts, thetas, rewards, components = (
@@ -510,15 +539,6 @@ class Learner:
 
     def _watch_starvation(self, metrics: dict[str, Any]) -> None:
         """Warn once when every component has been starved for ``STARVATION_PATIENCE`` updates."""
-        starved = np.asarray(metrics.get("starved", False), dtype=bool)
-        self._all_starved = self._all_starved + 1 if starved.size and starved.all() else 0
-        if self._all_starved == self.STARVATION_PATIENCE:
-            warnings.warn(
-                f"{type(self).__name__}: every component has been starved for "
-                f"{self.STARVATION_PATIENCE} updates in a row (ESS {np.round(metrics['ess'], 1)}, "
-                f"{metrics['n_samples']} samples): the policy only moves through its gating. "
-                "Remedies: more rollouts per iteration, sample reuse (max_samples='auto' or a "
-                "number), fewer components, or a lower min_ess.",
-                StarvationWarning,
-                stacklevel=3,
-            )
+        self._all_starved = watch_starvation(
+            self._all_starved, metrics, type(self).__name__, self.STARVATION_PATIENCE
+        )

@@ -1,4 +1,4 @@
-r"""A MORE step with a fixed entropy bonus, from samples with uniform weights (docs/algorithms.md §11.3).
+r"""A MORE step with a fixed entropy bonus, from weighted samples (docs/algorithms.md §11.3).
 
 max E[r] + b H(π) s.t. KL(π ‖ q) ≤ ε, H(π) ≥ β′ has the Lagrangian of the sub-policy step of
 :mod:`ladips.learners.subpolicy` without the bonus with ω + b in place of ω and ω ≥ 0, so its
@@ -57,8 +57,9 @@ def more_step(
     ridge: float,
     tol: float,
     warm: np.ndarray,
+    weights: np.ndarray | None = None,
 ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[float, float]] | None:
-    """One MORE step on a Gaussian N(A ψ, L Lᵀ) from samples with uniform weights.
+    """One MORE step on a Gaussian N(A ψ, L Lᵀ) from weighted samples.
 
     Parameters
     ----------
@@ -74,16 +75,21 @@ def more_step(
         tolerance.
     warm : array, shape (2,)
         The last (η, ω), the first start.
+    weights : array, shape (n,), optional
+        Non-negative sample weights (the importance weights of reused samples), normalised here;
+        default uniform. They weigh the reward model's fit, the targets' scale and the context
+        moments of the expected KL.
 
     Returns
     -------
     ((A′, Σ′), (η, ω)), or None if the dual has no solution that meets the bounds.
     """
     n = targets.shape[0]
-    w = np.full(n, 1.0 / n)
+    w = np.full(n, 1.0 / n) if weights is None else weights / weights.sum()
     model = fit_quadratic_model(z, targets, w, ridge)
     scale = float(weighted_moments(targets, w)[1])
-    base = SubpolicyProblem.build(mean_map, chol, model, psi.T @ psi / n, kl_bound, entropy_bound)
+    moments = psi.T @ psi / n if weights is None else (psi * w[:, None]).T @ psi
+    base = SubpolicyProblem.build(mean_map, chol, model, moments, kl_bound, entropy_bound)
     problem = BonusProblem(**vars(base), bonus=bonus / scale)
     solution = solve_subpolicy(problem, warm, tol)
     return None if solution is None else (solution[0], solution[1])

@@ -31,11 +31,16 @@ def categorical_step(
 
     π ∝ q^{η/τ} exp(r/τ), τ = η + ω + b, with (η, ω) ≥ 0 the minimiser of the dual
     g = η ε − ω β′ + τ log Σ_o exp((r_o + η log q_o)/τ); ∂g/∂η = ε − KL, ∂g/∂ω = H − β′.
+    The dual is solved on the standardised r_o (centred, divided by their standard deviation s,
+    and b by s), which has the same maximiser, so that its box of η holds for any reward scale.
 
     Returns
     -------
     log π : array, shape (K,), or None if no start gives a π that meets both bounds.
     """
+    spread = float(np.std(r))
+    scale = spread if spread > 0 else 1.0
+    r, bonus = (r - r.mean()) / scale, bonus / scale
 
     def measures(p: np.ndarray) -> tuple[np.ndarray, float, float]:
         log_p = _categorical(log_q, r, p[0], p[0] + p[1] + bonus)

@@ -33,6 +33,7 @@ import numpy as np
 
 from .._math import effective_sample_size, log_softmax, logsumexp
 from ..policy import GaussianMixturePolicy, quadratic_features
+from ..policy.mixture import gating_kl_and_entropy
 from ._dual import minimise_dual
 from ._regression import weighted_linear_gaussian, weighted_moments, weighted_softmax_regression
 from .base import Batch, Learner, core_metrics
@@ -88,7 +89,7 @@ def log_responsibilities(
 
 def entropy_bound(log_resp: np.ndarray, kappa: float) -> float:
     """κ = kappa × the unweighted mean over samples of H(p̃(·|x_i, θ_i)), in nats."""
-    return float(kappa * np.mean(-np.sum(np.exp(log_resp) * log_resp, axis=1)))
+    return float(kappa * gating_kl_and_entropy(log_resp, log_resp)[1])
 
 
 def value_features(contexts: np.ndarray) -> np.ndarray:

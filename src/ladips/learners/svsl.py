@@ -12,7 +12,7 @@ posteriors, recomputed from the buffered samples before every step:
   bonus β: KL(π(c|o) ‖ q(c|o)) ≤ ε_c, H(π(c|o)) ≥ H₀ + γ (H(q(c|o)) − H₀); the new covariance's
   eigenvalues clipped to [σ_min², σ_max²] when the clipped distribution still meets both bounds;
 * **expert step** (§11.3): contextual MORE, the same step on z = (θ, c) with the targets
-  R_i + α log π̃(o|c_i, θ_i), uniform weights over the component's buffer and the entropy bonus α:
+  R_i + α log π̃(o|c_i, θ_i), the buffer's sample weights and the entropy bonus α:
   E_c KL(π(θ|c, o) ‖ q) ≤ ε_θ, H ≥ H₀ + γ (H(q) − H₀);
 * **weight step** (§11.5): π(o) ∝ q(o)^{η/(η+ω+β)} exp(r_o/(η+ω+β)), KL(π(o) ‖ q(o)) ≤ ε_o and
   H(π(o)) ≥ γ_o H(q(o)), r_o the mean over o's buffer of r̃_i − V(c_i) plus β H(π(c|o)), with V
@@ -44,20 +44,23 @@ index); removal would renumber components, so such a start needs ``remove_thresh
 **Samples** (§11.7): each component keeps a buffer of its newest N_buf = ⌊f (1 + d + d(d+1)/2)⌋
 samples (d = dc + dθ, f = ``buffer_factor``); a component's first iteration draws N_buf rollouts,
 later ones ⌊g N_c⌋ + ⌊g N_buf⌋ (g = ``new_fraction``, N_c = ⌊f (1 + dc + dc(dc+1)/2)⌋), each
-c ~ π(c|o), θ ~ π(θ|c, o). The buffer's samples are weighted uniformly, as the authors do: this
-departs from the balance-heuristic reuse of the other learners (docs/algorithms.md §6), whose
-weights π_now/Σ_t π_t correct for the older behaviour policies. Here the older samples come from
-versions of the component at most a few KL steps of 0.01 (experts) and 0.001 (contexts) away, and
-the reward models, the KL expectations and the context moments all read the buffer as the
-component's own data; the authors' results are with uniform weights.
+c ~ π(c|o), θ ~ π(θ|c, o). With ``balance_reuse`` = 1 (the default) both steps weigh the buffer
+by the balance heuristic of the other learners' reuse (docs/algorithms.md §6, §11.7),
+c_i = π_now(c_i, θ_i|o) / Σ_t (n_t/n) π_t(c_i, θ_i|o) over the versions t of the component that
+drew its samples (:class:`~ladips.learners.curriculum.SampleBuffer`); 0 gives the authors' uniform
+weights. A component whose weights' ESS is below ``min_ess`` is starved. A component is updated as
+a whole: if its context step or its expert step fails it keeps both its old context distribution
+and its old expert (``failed``; docs/algorithms.md §8.3).
 
 **Departures from the authors' code**, all stated in docs/algorithms.md §11.9: one batch of rollouts
 per iteration, drawn before both steps (the authors draw the expert step's after the context step,
 from π(c|o) moved by a KL of at most 0.001); the reward models are ladips's
 (:func:`~ladips.learners.subpolicy.fit_quadratic_model`: per-column standardisation, the quadratic
 part projected to be negative semi-definite) and the duals its solvers; the bounds are checked on
-every returned distribution; probabilities are kept in log space (no floor at 1e-20); by default a
-new component starts where the model covers the box worst (``start_candidates``, §11.6.1).
+every returned distribution; probabilities are kept in log space (no floor at 1e-20); the weight
+step's dual is solved on standardised targets; the buffers carry balance-heuristic weights
+(``balance_reuse``); by default a new component starts where the model covers the box worst
+(``start_candidates``, §11.6.1).
 
 **Curriculum interface.** The learner chooses its training contexts: :meth:`SVSL.ask` returns
 (contexts, thetas) of the size its schedule needs, :meth:`SVSL.tell` takes their rewards. A task's
@@ -77,11 +80,11 @@ from .._validation import check_array, check_rng
 from ..policy import linear_features
 from ..policy.features import n_quadratic_features
 from ..policy.local_experts import ComponentStart, LocalExpertsPolicy
-from ..policy.mixture import gaussian_log_density
-from .base import _BLAS, NONFINITE_CHOICES
+from ..policy.mixture import gating_kl_and_entropy, gaussian_log_density
+from .base import _BLAS, NONFINITE_CHOICES, check_reward_scale, watch_starvation
 from .bonus import BonusProblem, clip_covariance, more_step
 from .categorical import categorical_step
-from .curriculum import SampleBuffer, check_curriculum_task
+from .curriculum import ComponentVersion, SampleBuffer, check_curriculum_task
 from .params import POSITIVE, HyperParameters, Range, param
 from .subpolicy import MIN_ESS
 from .svsl_weights import weight_phase_data, weight_rewards
@@ -152,11 +155,20 @@ class SVSLParams(HyperParameters):
         1e-3, "tolerance of the bound checks (relative KL, absolute entropy)", POSITIVE
     )
     min_ess: float | None = param(
-        None, f"a component with fewer buffered samples is starved (default {MIN_ESS:g})", _COUNT
+        None,
+        f"a component whose buffer's weights have a lower ESS is starved (default {MIN_ESS:g})",
+        _COUNT,
+    )
+    balance_reuse: float = param(
+        1,
+        "1: the buffered samples of older versions get the balance-heuristic weights (§11.7); "
+        "0: uniform weights (the authors')",
+        Range(0.0, 1.0),
     )
 
 
 _INTEGER_PARAMS = (
+    "balance_reuse",
     "n_additions",
     "start_candidates",
     "iterations_per_component",
@@ -199,7 +211,7 @@ class SVSL:
     the start of the weight phase and none after), and a runner counts them from
     ``metrics["n_rollouts"]`` until :attr:`done`; ``tell`` learns from their rewards and returns the core metrics
     (:data:`~ladips.learners.base.CORE_METRICS`: per-component arrays over the K components the
-    step updated, "updated" meaning the expert step changed the expert) and ``phase``
+    step updated, "updated" meaning both its steps changed the component) and ``phase``
     ("components" or "weights"), ``iteration``, ``K`` (components after the step), ``added``,
     ``deleted``, ``removed``, ``trained`` (bool (K,)), ``context_kl``, ``context_entropy``,
     ``context_failed``, ``context_clipped`` (K,), ``weight_kl``, ``weight_entropy``,
@@ -209,6 +221,9 @@ class SVSL:
     Params: ClassVar[type[HyperParameters]] = SVSLParams
     chooses_contexts: ClassVar[bool] = True
     """A learner whose ``ask`` returns contexts as well as parameters (a curriculum learner)."""
+    STARVATION_PATIENCE: ClassVar[int] = 5
+    """Iterations in a row with every trained component starved before a
+    :class:`~ladips.learners.base.StarvationWarning`."""
 
     def __init__(
         self,
@@ -242,6 +257,7 @@ class SVSL:
         self._asked: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._events = {"added": 0, "deleted": 0}
         self._weight_data: dict[str, np.ndarray] | None = None
+        self._all_starved = 0  # updates in a row with every trained component starved
 
     @staticmethod
     def _check(p: SVSLParams, policy: LocalExpertsPolicy, start: ComponentStart | None) -> None:
@@ -310,6 +326,13 @@ class SVSL:
         """Copies of component o's buffered contexts (n, dc), thetas (n, dθ) and rewards (n,)."""
         b = self._buffers[o]
         return b.contexts.copy(), b.thetas.copy(), b.rewards.copy()
+
+    def importance(self, o: int) -> np.ndarray:
+        """The weights, mean one, of component o's buffered samples, shape (n,): balance-heuristic
+        weights with ``balance_reuse`` = 1 (docs/algorithms.md §11.7), else ones. Since the newest
+        version of a component is the one its next step updates, these are the weights that step
+        learns from (and, after a step, those it learned from if it failed or was not trained)."""
+        return self._buffers[o].importance().copy()
 
     @property
     def n_component_iterations(self) -> int:
@@ -415,7 +438,7 @@ class SVSL:
             self._events["added"] += 1
         elif i == self.n_component_iterations:
             for b in self._buffers:  # the weight phase draws one fresh buffer per component
-                b.contexts, b.thetas, b.rewards = b.contexts[:0], b.thetas[:0], b.rewards[:0]
+                b.clear()
 
     def _bad_newest(self) -> bool:
         """The newest component's mean buffer reward is below ``delete_factor`` × the others'."""
@@ -460,13 +483,26 @@ class SVSL:
         if not (np.array_equal(contexts, asked_c) and np.array_equal(thetas, asked_t)):
             raise ValueError("contexts and thetas must be those of the last ask")
         rewards = check_array(rewards, "rewards", (n,), finite=self._nonfinite == "raise")
+        check_reward_scale(rewards)
         keep = np.isfinite(rewards)
-        for k in range(self._policy.n_components):
+        track = bool(self._params.balance_reuse)
+        for k in np.unique(comps):
             rows = keep & (comps == k)
-            self._buffers[k].push(contexts[rows], thetas[rows], rewards[rows], self._n_buffer)
+            version = ComponentVersion.of(self._policy, k) if track else None
+            self._buffers[k].push(
+                contexts[rows], thetas[rows], rewards[rows], self._n_buffer, version
+            )
         self._asked = None
         with _BLAS.limit(limits=1, user_api="blas"):
             metrics = self._step()
+        self._all_starved = watch_starvation(
+            self._all_starved,
+            # over the components the iteration was to update (the starved are not "trained")
+            {**metrics, "starved": metrics["starved"][metrics["trained"] | metrics["starved"]]},
+            "SVSL",
+            self.STARVATION_PATIENCE,
+            stacklevel=3,
+        )
         metrics.update(
             n_rollouts=n,
             dropped=int(n - keep.sum()),
@@ -479,7 +515,7 @@ class SVSL:
         return metrics
 
     def _remove(self) -> int:
-        """Remove the components with π(o) ≤ ``remove_threshold`` (at least one stays)."""
+        """Remove the components with π(o) ≤ ``remove_threshold`` (none if that is every one)."""
         keep = self._policy.weights > self._params.remove_threshold
         if keep.all() or not keep.any():
             return 0
@@ -494,6 +530,8 @@ class SVSL:
         expert = {k: np.zeros(K, bool) for k in ("starved", "failed", "updated")}
         weight_failed = False
         gatings: tuple[np.ndarray, np.ndarray] | None = None
+        importance = [b.importance() for b in self._buffers]  # computed once per push
+        ess = np.array([b.ess for b in self._buffers])
         if self.phase == "weights":
             new = self._weight_step()
             weight_failed = new is None
@@ -506,17 +544,16 @@ class SVSL:
                 log_softmax(self._policy.log_weights + log_context, axis=1),
             )
         else:
-            expert["starved"] = np.array([b.n < self._min_ess for b in self._buffers]) & trained
+            expert["starved"] = (ess < self._min_ess) & trained
             trained &= ~expert["starved"]
             densities = self._densities(old, trained)
-            mean, cov, context, gate_old = self._context_steps(old, trained, densities)
-            changed = trained & ~context["context_failed"]
+            mean, cov, context, gate_old = self._context_steps(old, trained, densities, importance)
             self._policy, steps, gate_new = self._expert_steps(
-                old, trained, densities, (mean, cov, changed)
+                old, trained, densities, (mean, cov, context["context_failed"]), importance
             )
             expert.update(steps)
             gatings = None if gate_old is None or gate_new is None else (gate_old, gate_new)
-        return self._metrics(old, trained, expert, context, weight_failed, gatings)
+        return self._metrics(old, trained, expert, context, weight_failed, gatings, importance, ess)
 
     # ------------------------------------------------------------------ the three steps
 
@@ -573,10 +610,11 @@ class SVSL:
         policy: LocalExpertsPolicy,
         trained: np.ndarray,
         densities: tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]] | None,
+        importance: list[np.ndarray],
     ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray | None]:
-        """The context steps of the ``trained`` components: new means (K, dc), covariances
-        (K, dc, dc), ``context_failed`` and ``context_clipped``, and the old gating on the
-        trained buffers (:meth:`_auxiliaries`)."""
+        """The context steps of the ``trained`` components, on their buffers with the weights
+        ``importance``: new means (K, dc), covariances (K, dc, dc), ``context_failed`` and
+        ``context_clipped``, and the old gating on the trained buffers (:meth:`_auxiliaries`)."""
         p = self._params
         K = policy.n_components
         mean, cov = policy.context_mean.copy(), policy.context_cov.copy()
@@ -603,6 +641,7 @@ class SVSL:
                 ridge=p.ridge,
                 tol=p.tol,
                 warm=self._warm["context"][o],
+                weights=importance[o],
             )
             if result is None:
                 failed[o] = True
@@ -630,17 +669,26 @@ class SVSL:
         trained: np.ndarray,
         densities: tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]] | None,
         contexts: tuple[np.ndarray, np.ndarray, np.ndarray],
+        importance: list[np.ndarray],
     ) -> tuple[LocalExpertsPolicy, dict[str, np.ndarray], np.ndarray | None]:
-        """The expert steps of the ``trained`` components, the auxiliaries from the policy with
-        the new ``contexts`` (:meth:`_auxiliaries`); returns the new policy, ``failed`` and
-        ``updated``, and the new gating on the trained buffers."""
+        """The expert steps of the ``trained`` components whose context step succeeded, the
+        auxiliaries from the policy with the new ``contexts`` = (means, covariances,
+        ``context_failed``) (:meth:`_auxiliaries`), on the buffers with the weights
+        ``importance``. A component is updated as a whole: where either step failed it keeps its
+        old context distribution and expert. Returns the new policy, ``failed`` and ``updated``,
+        and the new gating on the trained buffers (None if a failed expert step took back a
+        context step)."""
         p = self._params
-        K = policy.n_components
         A, cov = policy.A.copy(), policy.cov.copy()
-        failed = np.zeros(K, bool)
+        failed = trained & contexts[2]
+        changed = trained & ~failed
         entropy = policy.component_entropy()
-        auxiliaries, gating = self._auxiliaries(policy.log_weights, trained, densities, contexts)
+        auxiliaries, gating = self._auxiliaries(
+            policy.log_weights, trained, densities, (contexts[0], contexts[1], changed)
+        )
         for o, (log_resp, _) in auxiliaries.items():
+            if failed[o]:
+                continue
             b = self._buffers[o]
             result = more_step(
                 A[o],
@@ -654,14 +702,19 @@ class SVSL:
                 ridge=p.ridge,
                 tol=p.tol,
                 warm=self._warm["expert"][o],
+                weights=importance[o],
             )
             if result is None:
                 failed[o] = True
                 continue
             (A[o], cov[o]), self._warm["expert"][o] = result
         updated = trained & ~failed
-        new = policy.replace(A=A, cov=cov, context_mean=contexts[0], context_cov=contexts[1])
-        return new, {"failed": failed, "updated": updated}, gating
+        mean, context_cov = contexts[0].copy(), contexts[1].copy()
+        taken_back = failed & ~contexts[2]  # the context step succeeded, the expert step failed
+        mean[taken_back] = policy.context_mean[taken_back]
+        context_cov[taken_back] = policy.context_cov[taken_back]
+        new = policy.replace(A=A, cov=cov, context_mean=mean, context_cov=context_cov)
+        return new, {"failed": failed, "updated": updated}, None if taken_back.any() else gating
 
     def _weight_step(self) -> LocalExpertsPolicy | None:
         """One KL-bounded step on π(o); None if it failed."""
@@ -697,20 +750,23 @@ class SVSL:
         context: dict[str, np.ndarray],
         weight_failed: bool,
         gatings: tuple[np.ndarray, np.ndarray] | None,
+        importance: list[np.ndarray],
+        ess: np.ndarray,
     ) -> dict[str, Any]:
         """The metrics over the trained buffers (all buffers if none is trained); ``gatings``:
-        the old and new gating on the trained buffers, where the steps computed them."""
+        the old and new gating on the trained buffers, where the steps computed them;
+        ``importance`` and ``ess``: the buffers' weights and their ESS (K,)."""
         new = self._policy
         K = old.n_components
         rows = [k for k in range(K) if self._buffers[k].n and trained[k]] or range(K)
         c = np.concatenate([self._buffers[k].contexts for k in rows])
         owner = np.repeat(np.arange(K)[list(rows)], [self._buffers[k].n for k in rows])
         w = np.zeros((c.shape[0], K))
-        w[np.arange(c.shape[0]), owner] = 1.0  # each expert's KL over its own buffer
+        # each expert's KL over its own buffer, with the weights its step used
+        w[np.arange(c.shape[0]), owner] = np.concatenate([importance[k] for k in rows])
         if gatings is None:
             gatings = (old.gating_log_probs(c), new.gating_log_probs(c))
-        log_q, log_p = gatings
-        probs = np.exp(log_p)
+        gating_kl, gating_entropy = gating_kl_and_entropy(gatings[1], gatings[0])
         n_samples = int(sum(self._buffers[k].n for k in rows))
         return {
             "updated": expert["updated"],
@@ -718,12 +774,12 @@ class SVSL:
             "failed": expert["failed"] & ~expert["starved"],
             "kl": np.zeros(K) if self.phase == "weights" else new.component_kl(old, c, w),
             "entropy": new.component_entropy(),
-            "ess": np.array([float(b.n) for b in self._buffers]),
-            "gating_kl": float(np.mean(np.sum(probs * (log_p - log_q), axis=1))),
-            "gating_entropy": float(np.mean(-np.sum(probs * log_p, axis=1))),
+            "ess": ess,
+            "gating_kl": gating_kl,
+            "gating_entropy": gating_entropy,
             "gating_failed": weight_failed,
             "n_samples": n_samples,
-            "reuse_ess": float(n_samples),
+            "reuse_ess": float(ess[list(rows)].sum()),
             "phase": "components" if self.iteration < self.n_component_iterations else "weights",
             "iteration": self.iteration,
             "trained": trained,
