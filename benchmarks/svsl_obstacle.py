@@ -45,6 +45,7 @@ from ladips.learners.base import Batch
 from ladips.learners.curriculum import ComponentVersion
 from ladips.learners.svsl import SVSL, sample_sizes
 from ladips.tasks.obstacle import PlanarObstacle
+from ladips.tasks.obstacle_draw import draw_policy
 
 
 def machine() -> str:
@@ -70,7 +71,8 @@ def run(
     weight_iterations: int = 100,
     overrides: dict[str, float] | None = None,
 ) -> dict[str, float]:
-    """One SVSL run; prints a line per test; saves the final model in ``save`` (a directory)."""
+    """One SVSL run; prints a line per test; saves the final model and its figure in ``save`` (a
+    directory)."""
     task = PlanarObstacle()
     rng = np.random.default_rng(seed)
     curve_rng = np.random.default_rng([seed, 2])  # the tests along the run
@@ -106,6 +108,13 @@ def run(
     if save:
         os.makedirs(save, exist_ok=True)
         learner.policy.save(os.path.join(save, f"svsl_obstacle_seed{seed}.npz"))
+        draw_policy(
+            task,
+            learner.policy,
+            os.path.join(save, f"svsl_obstacle_seed{seed}.png"),
+            np.random.default_rng([seed, 3]),
+            title=f"SVSL, seed {seed}, {rollouts:,} rollouts",
+        )
     return {
         "reward": perf["reward"],
         "success": perf["success"],
@@ -242,7 +251,10 @@ def main() -> None:
         help="other SVSLParams fields, e.g. --set start_candidates=100 beta=2",
     )
     parser.add_argument("--update-times", action="store_true")
-    parser.add_argument("--save", help="directory for the final models (svsl_obstacle_seed<N>.npz)")
+    parser.add_argument(
+        "--save",
+        help="directory for the final models and their figures (svsl_obstacle_seed<N>.npz, .png)",
+    )
     args = parser.parse_args()
     threadpool_limits(1, user_api="blas")
     print("machine:", machine())

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ladips.experiments import TASKS
 from ladips.learners import check_core_metrics
 from ladips.learners.svsl import SVSL, SVSLParams, check_curriculum_task, sample_sizes
 from ladips.policy.local_experts import ComponentStart, LocalExpertsPolicy
@@ -647,6 +648,10 @@ def test_reused_samples_carry_balance_heuristic_weights_and_uniform_ones_without
 
 
 def learn_obstacle(additions, iterations, seed=0):
+    """SVSL with the settings the task ``obstacle`` is registered with (β = 0.2; what
+    ``ladips run obstacle --algo svsl`` and benchmarks/svsl_obstacle.py run) but for the schedule."""
+    schedule = ("n_additions", "iterations_per_component")
+    registered = {k: v for k, v in TASKS["obstacle"].params["svsl"].items() if k not in schedule}
     task = PlanarObstacle()
     rng = np.random.default_rng(seed)
     learner = SVSL(
@@ -654,6 +659,7 @@ def learn_obstacle(additions, iterations, seed=0):
         start=task.component_start,
         n_additions=additions,
         iterations_per_component=iterations,
+        **registered,
     )
     rollouts = 0
     while not learner.done:

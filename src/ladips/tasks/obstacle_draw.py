@@ -66,6 +66,20 @@ def component_targets(
     return candidates[best.T]
 
 
+def _extent(
+    task: _Reacher, policy: GaussianMixturePolicy | LocalExpertsPolicy, points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The corners (2,), (2,) of the view: everything drawn (arms, obstacles, the target box and
+    the 2σ context regions) and a margin of half a link."""
+    corners = [points.reshape(-1, 2), task.context_bounds, task.obstacles.reshape(-1, 2)]
+    if isinstance(policy, LocalExpertsPolicy):
+        half = 2.0 * np.sqrt(np.diagonal(policy.context_cov, axis1=1, axis2=2))
+        corners += [policy.context_mean - half, policy.context_mean + half]
+    every = np.concatenate(corners)
+    margin = 0.5 * task.link_length
+    return every.min(axis=0) - margin, every.max(axis=0) + margin
+
+
 def policy_figure(
     task: _Reacher,
     policy: GaussianMixturePolicy | LocalExpertsPolicy,
@@ -93,7 +107,9 @@ def policy_figure(
     means = policy.means(targets.reshape(-1, 2))  # (K n, K, dθ)
     thetas = means[np.arange(K * postures), np.repeat(np.arange(K), postures)]
     points = task.joint_positions(thetas).reshape(K, postures, -1, 2)
-    fig = Figure(figsize=(6.0, 6.4))
+    view_low, view_high = _extent(task, policy, points)
+    width, height = view_high - view_low
+    fig = Figure(figsize=(float(np.clip(5.6 * width / height + 1.2, 4.5, 9.0)), 6.4))
     ax = fig.add_subplot()
     for low, high in task.obstacles:
         ax.add_patch(Rectangle(tuple(low), *(high - low), facecolor="0.6", edgecolor="0.3"))
@@ -106,9 +122,8 @@ def policy_figure(
         for arm in points[k]:
             ax.plot(arm[:, 0], arm[:, 1], "-", color=colour, lw=1.0, alpha=0.8)
         ax.scatter(targets[k, :, 0], targets[k, :, 1], s=10, color=colour, zorder=3)
-    reach = task.link_length * task.dim_theta
-    ax.set_xlim(-1.0, reach + 0.5)
-    ax.set_ylim(-reach, reach)
+    ax.set_xlim(view_low[0], view_high[0])
+    ax.set_ylim(view_low[1], view_high[1])
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
