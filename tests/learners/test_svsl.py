@@ -671,8 +671,8 @@ def learn_obstacle(additions, iterations, seed=0):
 
 
 def test_svsl_learns_the_obstacle_reacher_short():
-    """One addition, 100 iterations each (≈ 17k rollouts): the start's mean test reward is about
-    −230, after this run −5.4 (seed 0)."""
+    """One addition, 100 iterations each (17,744 rollouts): the start's mean test reward is −237,
+    after this run −3.04 (seed 0)."""
     perf, rollouts = learn_obstacle(additions=1, iterations=100)
     assert rollouts < 20_000
     assert perf["reward"] > -10.0
@@ -682,9 +682,9 @@ def test_svsl_learns_the_obstacle_reacher_short():
 def test_svsl_learns_the_obstacle_reacher():
     """Issue 17's bar (success ≥ 25 %, mean test reward ≥ −1.1 at ≤ 800k rollouts) on one seed,
     with 27 additions of 250 iterations each (the authors' run script: 20 of 350 within this
-    budget) and the default start (start_candidates = 1000). Seed 0 reaches 769,748 rollouts,
-    K = 27 and, on the benchmark's test targets, −0.890 and 30.6 %; the median over 5 seeds is
-    −0.913 and 27.0 % (benchmarks/svsl_obstacle.py; the numbers are in the design notes)."""
+    budget) and the registered settings. Seed 0 reaches 769,748 rollouts and, on these test
+    targets, −0.893 and 60.6 % (on the benchmark's −0.871 and 61.3 %; the median over 5 seeds is
+    −0.871 and 62.8 %: benchmarks/svsl_obstacle.py, benchmarks/README.md)."""
     perf, rollouts = learn_obstacle(additions=27, iterations=250)
     assert rollouts <= 800_000
     assert perf["success"] >= 0.25 and perf["reward"] >= -1.1

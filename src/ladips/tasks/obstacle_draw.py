@@ -128,7 +128,8 @@ def policy_figure(
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     kind = "context regions (2σ), " if isinstance(policy, LocalExpertsPolicy) else ""
-    ax.set_title(f"{title + ': ' if title else ''}{K} components, {kind}expert means", fontsize=9)
+    head = f"{title}\n" if title else ""  # the caller's title on a line of its own
+    ax.set_title(f"{head}{K} components, {kind}expert means", fontsize=9)
     fig.tight_layout()
     return fig
 
