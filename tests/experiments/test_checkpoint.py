@@ -63,7 +63,9 @@ def test_another_state_format_is_refused_naming_both(toy_config, saved, monkeypa
 
 def test_a_format_1_checkpoint_is_refused(toy_config, saved):
     (saved / CHECKPOINT).write_bytes(b"LADIPS-CHECKPOINT/1\n" + b"\x80\x05old pickle")
-    with pytest.raises(CheckpointMismatch, match=r"state format 1 .*reads format 2.*--restart"):
+    with pytest.raises(
+        CheckpointMismatch, match=rf"state format 1 .*reads format {STATE_FORMAT}.*--restart"
+    ):
         load_checkpoint(saved, toy_config, 0)
 
 

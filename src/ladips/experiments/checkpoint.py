@@ -62,12 +62,12 @@ CHECKPOINT = "checkpoint.pkl"
 STATUS = "status.json"
 STATES = ("running", "completed", "failed", "interrupted")
 
-STATE_FORMAT = 2
+STATE_FORMAT = 3
 """Version of the pickled state's layout: bump it whenever :class:`TrialState` or an object it holds
 (learners, the policy, :class:`~ladips.experiments.trial.MetricsLog`) changes what it pickles. (Any
 source change also changes :func:`code_revision`; the format names the reason in the message and
 still guards where the source hash is unavailable.) Format 1 was the header-less checkpoint of
-ladips 0.1.0."""
+ladips 0.1.0; format 3 added the versions and densities of SVSL's sample buffers."""
 
 _MAGIC = b"LADIPS-CHECKPOINT/2\n"
 _MAGIC_V1 = b"LADIPS-CHECKPOINT/1\n"  # format 1: pickle of (header, state), no JSON header

@@ -72,6 +72,7 @@ class ComponentVersion:
     def log_density(self, contexts: np.ndarray, thetas: np.ndarray) -> np.ndarray:
         """log π(c_i|o) + log π(θ_i|c_i, o), shape (n,)."""
         ones = np.ones((contexts.shape[0], 1))
+        # the covariance argument is not read when its factors are given
         log_c = gaussian_log_density(
             contexts, ones, self.context_mean, self.context_factors[0], self.context_factors
         )
@@ -88,8 +89,8 @@ class SampleBuffer:
     :meth:`push` appends and keeps the newest ``capacity`` rows. Pushed with the
     :class:`ComponentVersion` that drew them, the buffer also keeps every row's log density under
     each version that drew a kept row (``log_density`` (n, T), ``source`` (n,) the column of the
-    row's own version; the newest version, the component as it is now, is always the last
-    column), from which :meth:`importance` gives the balance-heuristic weights.
+    row's own version; the version of the newest push is always the last column), from which
+    :meth:`importance` gives the balance-heuristic weights.
     """
 
     contexts: np.ndarray
@@ -170,8 +171,9 @@ class SampleBuffer:
 
             c_i = π_now(c_i, θ_i) / Σ_t (n_t/n) π_t(c_i, θ_i),
 
-        π_now the newest version, n_t of the n rows drawn by version t; all ones for a buffer
-        pushed without versions. Computed once per push (the array returned is read-only).
+        π_now the version of the newest push (the component a step updates right after drawing
+        new samples), n_t of the n rows drawn by version t; all ones for a buffer pushed without
+        versions. Computed once per push; do not modify the array returned.
         """
         if self._importance is None:
             self._importance = self._balance_weights()

@@ -329,9 +329,10 @@ class SVSL:
 
     def importance(self, o: int) -> np.ndarray:
         """The weights, mean one, of component o's buffered samples, shape (n,): balance-heuristic
-        weights with ``balance_reuse`` = 1 (docs/algorithms.md §11.7), else ones. Since the newest
-        version of a component is the one its next step updates, these are the weights that step
-        learns from (and, after a step, those it learned from if it failed or was not trained)."""
+        weights with ``balance_reuse`` = 1 (docs/algorithms.md §11.7), else ones, against the
+        version of the component that drew the buffer's newest samples: the weights its last step
+        learned from (a step always draws new samples first, so its weights are against the
+        component it updates)."""
         return self._buffers[o].importance().copy()
 
     @property
@@ -551,6 +552,7 @@ class SVSL:
             self._policy, steps, gate_new = self._expert_steps(
                 old, trained, densities, (mean, cov, context["context_failed"]), importance
             )
+            context["context_clipped"] &= ~steps["failed"]  # a taken-back step was not clipped
             expert.update(steps)
             gatings = None if gate_old is None or gate_new is None else (gate_old, gate_new)
         return self._metrics(old, trained, expert, context, weight_failed, gatings, importance, ess)
