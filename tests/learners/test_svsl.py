@@ -121,6 +121,15 @@ def check_step(learner, old, metrics):
         np.testing.assert_array_equal(new.log_weights, old.log_weights)
 
 
+def _run(learner, rng, reward=lambda c, t: -np.sum(t**2, axis=1), iterations=None):
+    """The metrics of ask/tell iterations until the schedule is done (or ``iterations``)."""
+    history = []
+    while not learner.done and (iterations is None or len(history) < iterations):
+        contexts, thetas = learner.ask(rng)
+        history.append(learner.tell(contexts, thetas, reward(contexts, thetas)))
+    return history
+
+
 # ----------------------------------------------------------------------------- the steps
 
 
@@ -320,10 +329,7 @@ def test_failed_steps_keep_the_old_distributions_and_are_reported(monkeypatch):
     rng = np.random.default_rng(6)
     policy = random_model(rng, K=2, d=3, dc=1)
     learner = SVSL(policy, n_additions=0, iterations_per_component=2, weight_iterations=2)
-    history = []
-    while not learner.done:
-        contexts, thetas = learner.ask(rng)
-        history.append(learner.tell(contexts, thetas, -np.sum(thetas**2, axis=1)))
+    history = _run(learner, rng)
     for metrics in history[:2]:
         check_core_metrics(metrics, 2)
         assert metrics["failed"].all() and metrics["context_failed"].all()
@@ -501,14 +507,6 @@ def test_non_finite_rewards_can_be_dropped():
     metrics = learner.tell(contexts, thetas, rewards)
     assert metrics["dropped"] == 5 and learner.buffer(0)[2].shape == (len(rewards) - 5,)
     assert metrics["updated"].all()
-
-
-def _run(learner, rng, reward=lambda c, t: -np.sum(t**2, axis=1), iterations=None):
-    history = []
-    while not learner.done and (iterations is None or len(history) < iterations):
-        contexts, thetas = learner.ask(rng)
-        history.append(learner.tell(contexts, thetas, reward(contexts, thetas)))
-    return history
 
 
 def test_a_failed_expert_step_takes_back_its_components_context_step(monkeypatch):

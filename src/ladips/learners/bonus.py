@@ -88,7 +88,7 @@ def more_step(
     w = np.full(n, 1.0 / n) if weights is None else weights / weights.sum()
     model = fit_quadratic_model(z, targets, w, ridge)
     scale = float(weighted_moments(targets, w)[1])
-    moments = psi.T @ psi / n if weights is None else (psi * w[:, None]).T @ psi
+    moments = (psi * w[:, None]).T @ psi
     base = SubpolicyProblem.build(mean_map, chol, model, moments, kl_bound, entropy_bound)
     problem = BonusProblem(**vars(base), bonus=bonus / scale)
     solution = solve_subpolicy(problem, warm, tol)

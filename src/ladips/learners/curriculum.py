@@ -15,11 +15,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._math import effective_sample_size, logsumexp
+from .._math import effective_sample_size
 from .._validation import check_array
 from ..policy.features import linear_features
 from ..policy.local_experts import LocalExpertsPolicy
 from ..policy.mixture import cholesky_inverse, gaussian_log_density
+from .reuse import balance_weights, used_sources
 
 __all__ = ["ComponentVersion", "SampleBuffer", "check_curriculum_task"]
 
@@ -160,11 +161,9 @@ class SampleBuffer:
 
     def _prune(self, capacity: int) -> None:
         """Keep the newest ``capacity`` rows' densities and the versions they use (and the last)."""
-        self.source, self.log_density = self.source[-capacity:], self.log_density[-capacity:]
-        cols = np.union1d(self.source, [len(self.versions) - 1])
-        self.source = np.searchsorted(cols, self.source)
-        self.log_density = self.log_density[:, cols]
-        self.versions = [self.versions[k] for k in cols]
+        self.source, self.log_density, self.versions = used_sources(
+            self.source[-capacity:], self.log_density[-capacity:], self.versions
+        )
 
     def importance(self) -> np.ndarray:
         """The balance-heuristic weights of the rows, shape (n,), mean one (docs/algorithms.md §6):
@@ -176,7 +175,10 @@ class SampleBuffer:
         versions. Computed once per push; do not modify the array returned.
         """
         if self._importance is None:
-            self._importance = self._balance_weights()
+            tracked = bool(self.versions) and self.n > 0
+            self._importance = (
+                balance_weights(self.log_density, self.source) if tracked else np.ones(self.n)
+            )
             self._importance.flags.writeable = False
             self._ess = float(effective_sample_size(self._importance))
         return self._importance
@@ -186,13 +188,3 @@ class SampleBuffer:
         """Kish's effective sample size of :meth:`importance` (0 for an empty buffer)."""
         self.importance()
         return self._ess
-
-    def _balance_weights(self) -> np.ndarray:
-        if not self.versions or self.n == 0:
-            return np.ones(self.n)
-        counts = np.bincount(self.source, minlength=len(self.versions))
-        log_share = np.full(counts.shape, -np.inf)
-        np.log(counts / self.n, out=log_share, where=counts > 0)
-        log_c = self.log_density[:, -1] - logsumexp(self.log_density + log_share, axis=1)
-        c = np.exp(log_c - log_c.max())
-        return c / c.mean()

@@ -10,13 +10,16 @@ the current policy's density over the mixture of the behaviour policies that dre
 the batch's n samples drawn by policy t), self-normalised to mean one. The log densities of the kept
 samples under the kept behaviour policies are cached (:class:`ReuseBuffer`), so an update evaluates
 only the new samples under the old policies and all samples under the current one. With component
-groups the densities run over the sample's group (docs/algorithms.md §1.2).
+groups the densities run over the sample's group (docs/algorithms.md §1.2). The weights
+(:func:`balance_weights`) and the dropping of behaviour policies that no kept sample comes from
+(:func:`used_sources`) also serve SVSL's per-component buffers (:mod:`ladips.learners.curriculum`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -24,7 +27,37 @@ from .._math import effective_sample_size, logsumexp
 from ..policy import GaussianMixturePolicy
 from ..policy.mixture import log_probs_of
 
-__all__ = ["Batch", "ReuseBuffer", "auto_max_samples"]
+__all__ = ["Batch", "ReuseBuffer", "auto_max_samples", "balance_weights", "used_sources"]
+
+B = TypeVar("B")  # a behaviour policy: a mixture policy, or one component's version (SVSL)
+
+
+def balance_weights(log_density: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """The balance-heuristic weights c_i = π_now(z_i) / Σ_t (n_t/n) π_t(z_i), mean one, shape (n,).
+
+    Parameters
+    ----------
+    log_density : array, shape (n, T)
+        log π_t(z_i) of every sample under every behaviour policy; the last column is π_now.
+    source : int array, shape (n,)
+        The column of the policy that drew each sample (n_t samples in column t; π_now may have
+        drawn none).
+    """
+    counts = np.bincount(source, minlength=log_density.shape[1])
+    log_share = np.full(counts.shape, -np.inf)
+    np.log(counts / source.shape[0], out=log_share, where=counts > 0)
+    log_c = log_density[:, -1] - logsumexp(log_density + log_share, axis=1)
+    c = np.exp(log_c - log_c.max())
+    return c / c.mean()
+
+
+def used_sources(
+    source: np.ndarray, log_density: np.ndarray, behaviours: list[B]
+) -> tuple[np.ndarray, np.ndarray, list[B]]:
+    """``source``, the columns of ``log_density`` and ``behaviours`` without the behaviour
+    policies that drew none of the samples (the last, π_now, always kept), renumbered."""
+    cols = np.union1d(source, [len(behaviours) - 1])
+    return np.searchsorted(cols, source), log_density[:, cols], [behaviours[k] for k in cols]
 
 
 @dataclass(frozen=True)
@@ -167,21 +200,16 @@ class ReuseBuffer:
         log_gating, log_components = policy.gating_log_probs(x), policy.component_log_probs(x, t)
         logd[:, T] = _group_log_prob(policy, x, t, comp, (log_gating, log_components))
         source = np.concatenate([src, np.full(n, T, dtype=np.intp)])
-        counts = np.bincount(source, minlength=T + 1)
-        log_mix = logsumexp(logd + np.log(counts / (m + n)), axis=1)
-        log_c = logd[:, T] - log_mix
-        c = np.exp(log_c - log_c.max())
-        c /= c.mean()
+        c = balance_weights(logd, source)
         batch = Batch(x, t, r, c, None if np.any(comp < 0) else comp, log_gating, log_components)
 
         def remember() -> None:
             keep = slice(max(m + n - self.capacity, 0), m + n)
-            cols = np.unique(source[keep])
             self.contexts, self.thetas, self.rewards = x[keep], t[keep], r[keep]
             self.components = comp[keep]
-            self.source = np.searchsorted(cols, source[keep])
-            self.log_density = logd[keep][:, cols]
-            self.policies = [[*old_policies, policy][k] for k in cols]
+            self.source, self.log_density, self.policies = used_sources(
+                source[keep], logd[keep], [*old_policies, policy]
+            )
 
         return batch, float(effective_sample_size(c)), remember
 
